@@ -1,0 +1,117 @@
+"""What a robot is: only its mathematics.
+
+A robot supplies a task sampler, dynamics, constraints (g <= 0), a base cost, the feature map the style
+network sees, and a simulated human. Optimisers, rendering and file IO live outside and take a robot.
+
+``TorchRobot`` robots are optimised by single shooting in PyTorch (``vadcli.optim.shooting``); their
+dynamics are batched torch functions. Collocation robots (Cassie) expose CasADi expressions instead.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Literal, Protocol, runtime_checkable
+
+import numpy as np
+
+from vadcli.types import VAD, FloatArray, Task, Trajectory
+
+if TYPE_CHECKING:
+    import torch
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """Static description of a robot, stored verbatim in every session file."""
+
+    name: str
+    backend: Literal["torch", "casadi"]
+    state_names: tuple[str, ...]
+    control_names: tuple[str, ...]
+    feature_names: tuple[str, ...]
+    """Columns of ``features()``: the style network's per-waypoint input."""
+    dt_bounds_s: tuple[float, float]
+    nominal_dt_s: float
+    network_hidden: tuple[int, int]
+    """(per-waypoint hidden size, trajectory hidden size) of the style network (SPEC §2)."""
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "backend": self.backend,
+            "state_names": list(self.state_names),
+            "control_names": list(self.control_names),
+            "feature_names": list(self.feature_names),
+            "dt_bounds_s": list(self.dt_bounds_s),
+            "nominal_dt_s": self.nominal_dt_s,
+            "network_hidden": list(self.network_hidden),
+        }
+
+
+@runtime_checkable
+class Robot(Protocol):
+    spec: RobotSpec
+
+    def sample_task(self, rng: np.random.Generator) -> Task:
+        """A task drawn from this robot's task distribution."""
+        ...
+
+    def validate_task(self, task: Task) -> None:
+        """Raise InvalidInputError if ``task`` is not a task of this robot."""
+        ...
+
+    def features(self, trajectory: Trajectory) -> FloatArray:
+        """Shape (T, F): the network input, one row per waypoint 1..T (numpy)."""
+        ...
+
+    def perceive(self, trajectory: Trajectory) -> VAD:
+        """The simulated human's reading of a trajectory, in [-1, 1]^3."""
+        ...
+
+    def success_error(self, trajectory: Trajectory) -> float:
+        """The success constraint's value g at the trajectory (<= 0 means the task is done)."""
+        ...
+
+
+class TorchRobot(Robot, Protocol):
+    """A robot whose dynamics are batched, differentiable torch functions (single shooting)."""
+
+    control_time_exponents: tuple[float, ...]
+    """Per control: the optimiser applies ``v * (dt0 / dt) ** e`` so e = 2 keeps a path when slowed."""
+    success_projection_weights: tuple[float, ...]
+    """Per control: how much each channel moves when the optimiser restores the success constraint."""
+
+    def horizon(self, task: Task) -> int:
+        """Number of control intervals T for a task."""
+        ...
+
+    def initial_state(self, task: Task) -> FloatArray: ...
+
+    def initial_controls(self, task: Task) -> FloatArray:
+        """Shape (T, U): a warm start for the base solve."""
+        ...
+
+    def task_tensor(self, tasks: list[Task]) -> torch.Tensor:
+        """Shape (B, P): the per-task numbers the torch functions need."""
+        ...
+
+    def rollout(
+        self, initial: torch.Tensor, controls: torch.Tensor, dt: torch.Tensor, active: torch.Tensor
+    ) -> torch.Tensor:
+        """States (B, T + 1, S) from initial (B, S), controls (B, T, U) in [-1, 1], dt (B,).
+
+        ``active`` (B, T) is False for padding steps, which leave the state unchanged.
+        """
+        ...
+
+    def torch_features(self, states: torch.Tensor, dt: torch.Tensor, task: torch.Tensor) -> torch.Tensor:
+        """Shape (B, T, F) from states (B, T + 1, S) (waypoints 1..T), as ``features`` in torch."""
+        ...
+
+    def torch_success_error(self, final_states: torch.Tensor, task: torch.Tensor) -> torch.Tensor:
+        """Shape (B,): the success constraint g at the final state (<= 0 is success)."""
+        ...
+
+    def torch_base_cost(self, controls: torch.Tensor, active: torch.Tensor) -> torch.Tensor:
+        """Shape (B,): the task's base cost (no style)."""
+        ...

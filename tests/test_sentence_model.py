@@ -1,0 +1,122 @@
+"""The shipped sentence-to-VAD model: real MiniLM + the shipped adapter (SPEC §7)."""
+
+from __future__ import annotations
+
+import json
+import struct
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lexicon.sentence import ARTEFACT_PATH, SentenceModel, load_sentence_model, meta_path_for
+from vadcli.errors import InvalidInputError
+from vadcli.types import VAD
+
+EMOBANK = Path(__file__).resolve().parents[2] / "shared" / "data" / "emobank" / "emobank.csv"
+
+
+@pytest.fixture(scope="module")
+def model() -> SentenceModel:
+    return load_sentence_model()
+
+
+def test_obvious_sentences_have_the_expected_signs(model: SentenceModel) -> None:
+    furious, wonderful, calm, terrified = model.predict(
+        ["I am furious", "What a wonderful, happy day", "I feel calm and relaxed", "I am terrified"]
+    )
+    assert furious[0] < 0 and furious[1] > 0
+    assert wonderful[0] > 0.3
+    assert calm[1] < furious[1]
+    assert terrified[0] < 0
+
+
+def test_predictions_are_deterministic_bounded_and_batch_independent(model: SentenceModel) -> None:
+    texts = ["The cat sat on the mat.", "We lost everything in the fire and nobody came to help.", "Yes!"]
+    first = model.predict(texts)
+    second = model.predict(list(reversed(texts)))[::-1]
+    assert first.shape == (3, 3)
+    np.testing.assert_allclose(first, second, atol=1e-5)
+    np.testing.assert_array_equal(first, model.predict(texts))
+    assert np.all(np.abs(first) < 1.0)
+    single = model.predict_one(texts[1])
+    assert isinstance(single, VAD)
+    np.testing.assert_allclose(single.as_array(), first[1], atol=1e-5)
+
+
+def test_empty_list_and_bad_inputs(model: SentenceModel) -> None:
+    assert model.predict([]).shape == (0, 3)
+    with pytest.raises(InvalidInputError):
+        model.predict(["fine", "   "])
+    with pytest.raises(InvalidInputError):
+        model.predict("a bare string")  # type: ignore[arg-type]
+
+
+def test_long_texts_are_truncated_and_reported(model: SentenceModel) -> None:
+    long_text = "happy " * (model.max_tokens + 10)
+    assert model.truncated(["short text", long_text]) == [False, True]
+    assert np.all(np.isfinite(model.predict([long_text])))
+
+
+def test_model_identity(model: SentenceModel) -> None:
+    assert model.backend_name == "minilm-emobank-lora"
+    assert len(model.version) == 16
+    assert load_sentence_model() is model
+
+
+def test_artefact_is_small_safetensors_with_metrics() -> None:
+    raw = ARTEFACT_PATH.read_bytes()
+    assert len(raw) < 5_000_000
+    (header_size,) = struct.unpack("<Q", raw[:8])
+    header = json.loads(raw[8 : 8 + header_size])  # safetensors: a JSON header, then raw tensor bytes
+    assert "head.weight" in header and header["head.weight"]["dtype"] == "F32"
+    assert not raw.startswith(b"\x80")  # not a pickle stream
+    meta = json.loads(meta_path_for(ARTEFACT_PATH).read_text(encoding="utf-8"))
+    test = meta["metrics"]["test"]["pearson_r"]
+    assert test["V"] >= 0.72 and test["A"] >= 0.53 and test["D"] >= 0.41
+    assert meta["config"]["train_std"][0] > 0
+    assert "CC BY-SA 4.0" in meta["licence"]
+
+
+def test_cli_reports_a_missing_emobank(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from vadcli.cli_lm import lm_app
+
+    result = CliRunner().invoke(lm_app, ["evaluate", "--emobank", str(tmp_path / "nope.csv")])
+    assert result.exit_code == 5
+    assert "EmoBank CSV not found" in result.output
+
+
+@pytest.mark.slow
+def test_training_smoke_run_writes_a_loadable_artefact(tmp_path: Path) -> None:
+    from lexicon.sentence import build_sentence_model
+    from lexicon.sentence_train import TrainOptions, train_sentence_model
+
+    if not EMOBANK.is_file():
+        pytest.skip(f"EmoBank not at {EMOBANK}")
+    out = tmp_path / "smoke.safetensors"
+    options = TrainOptions(epochs=1, lora_layers=(5,), train_limit=96, eval_limit=48, max_steps=3, seed=1)
+    events: list[str] = []
+    meta = train_sentence_model(EMOBANK, out, options, report=lambda e: events.append(e.stage))
+    assert "epoch" in events and events[-1] == "done"
+    assert set(meta["metrics"]["test"]["pearson_r"]) == {"V", "A", "D"}
+    again = train_sentence_model(EMOBANK, tmp_path / "again.safetensors", options)
+    assert (tmp_path / "again.safetensors").read_bytes() == out.read_bytes()
+    assert again["metrics"]["test"] == meta["metrics"]["test"]
+    predictions = build_sentence_model(out).predict(["I am furious"])
+    assert predictions.shape == (1, 3)
+
+
+@pytest.mark.slow
+def test_evaluate_command_on_emobank_test() -> None:
+    from typer.testing import CliRunner
+
+    from vadcli.cli_lm import lm_app
+
+    if not EMOBANK.is_file():
+        pytest.skip(f"EmoBank not at {EMOBANK}")
+    result = CliRunner().invoke(lm_app, ["evaluate", "--emobank", str(EMOBANK), "--json"])
+    assert result.exit_code == 0, result.output
+    metrics = json.loads(result.output)
+    assert metrics["pearson_r"]["V"] >= 0.72

@@ -1,0 +1,3 @@
+from vadcli.cli import main
+
+main()

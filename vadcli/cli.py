@@ -1,0 +1,457 @@
+"""The ``vad`` command line: parse flags, read files, call a pure command, write a new file.
+
+Nothing heavy is imported at module level (``vad --help`` stays instant); each command imports its
+back end when it runs. Every VadError becomes one ``error: ...`` line on stderr and its exit code.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import replace
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Any
+
+import typer
+
+from vadcli import __version__
+
+if TYPE_CHECKING:
+    from vadcli.console import RichReporter
+    from vadcli.session.io import LoadedSession
+    from vadcli.session.model import Session
+
+app = typer.Typer(
+    name="vad",
+    help="Teach robots expressive functional motion in Valence-Arousal-Dominance space.",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    add_completion=False,
+    rich_markup_mode=None,
+)
+
+Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="No human output on stderr.")]
+AsJson = Annotated[bool, typer.Option("--json", help="Print a JSON result on stdout.")]
+Output = Annotated[str, typer.Option("--output", "-o", help="Output session file ('-' for stdout).")]
+Seed = Annotated[int, typer.Option("--seed", help="Seed of every random choice (0 is a valid seed).")]
+
+
+def _reporter(quiet: bool) -> RichReporter:
+    from vadcli.console import RichReporter
+
+    return RichReporter(quiet=quiet)
+
+
+def _load(paths: Sequence[str]) -> list[LoadedSession]:
+    from vadcli.session.io import read_sessions
+
+    return read_sessions(list(paths))
+
+
+def _write(session: Session, output: str, inputs: Sequence[str], parents: Sequence[LoadedSession]) -> None:
+    from vadcli.session.io import write_session
+
+    history = list(session.history)
+    if history:
+        last = dict(history[-1])
+        last["argv"] = ["vad", *sys.argv[1:]]
+        last["parents"] = [p.parent_record() for p in parents]
+        history[-1] = last
+    write_session(replace(session, history=tuple(history)), output, inputs=inputs)
+
+
+def _emit_json(data: Any) -> None:
+    sys.stdout.write(json.dumps(data, indent=2, default=float) + "\n")
+
+
+def _check_output(output: str, inputs: Sequence[str], as_json: bool = False) -> None:
+    from vadcli.errors import InvalidOptionError
+
+    if output == "-" and as_json:
+        raise InvalidOptionError("--json and -o - both want stdout; write the session to a file")
+    if output == "-" and sys.stdout.isatty():
+        raise InvalidOptionError("refusing to write binary HDF5 to a terminal; use -o FILE or pipe it")
+    if output != "-":
+        for source in inputs:
+            if source != "-" and Path(source).exists() and Path(output).exists():
+                if Path(source).resolve() == Path(output).resolve():
+                    from vadcli.errors import OutputError
+
+                    raise OutputError(
+                        f"{output}: refusing to overwrite an input file; choose another output path"
+                    )
+
+
+# ----------------------------------------------------------------------------------------- query
+@app.command()
+def query(
+    output: Output,
+    robot: Annotated[str, typer.Option(help="Robot name (vacuumbot, cassie, toy).")] = "vacuumbot",
+    model: Annotated[
+        str | None, typer.Option(help="Model file from `vad train` (default: untrained).")
+    ] = None,
+    labels: Annotated[
+        list[str] | None, typer.Option("--labels", help="Label files so far (repeatable).")
+    ] = None,
+    batch: Annotated[int, typer.Option(help="Number of queries.")] = 20,
+    strategy: Annotated[str, typer.Option(help="uniform | active | kmeans | eval")] = "active",
+    round_index: Annotated[
+        int | None, typer.Option("--round", help="Round number (default: from labels).")
+    ] = None,
+    alpha: Annotated[float, typer.Option(help="Style weight against the base cost.")] = 100.0,
+    style_iterations: Annotated[int, typer.Option(help="Iteration cap of the style solve.")] = 300,
+    base_iterations: Annotated[int, typer.Option(help="Iteration cap of the base solve.")] = 100,
+    lexicon: Annotated[str | None, typer.Option(help="Lexicon for the emotive distribution.")] = None,
+    seed: Seed = 0,
+    as_json: AsJson = False,
+    quiet: Quiet = False,
+) -> None:
+    """Optimise a batch of query trajectories for chosen target emotions."""
+    from vadcli.commands.query import QueryOptions, run
+    from vadcli.seeding import check_seed
+
+    check_seed(seed)
+    inputs = [*(labels or []), *([model] if model else [])]
+    _check_output(output, inputs, as_json)
+    report = _reporter(quiet)
+    label_files = _load(labels or [])
+    model_files = _load([model]) if model else []
+    model_record = None
+    if model_files:
+        from vadcli.errors import PreconditionError
+
+        model_record = model_files[0].session.model
+        if model_record is None:
+            raise PreconditionError(f"{model}: holds no model (make one with `vad train`)")
+    options = QueryOptions(
+        robot=robot,
+        batch=batch,
+        strategy=strategy,
+        seed=seed,
+        round=round_index,
+        alpha=alpha,
+        base_iterations=base_iterations,
+        style_iterations=style_iterations,
+        lexicon=lexicon,
+    )
+    session = run([f.session for f in label_files], options, model=model_record, report=report)
+    _write(session, output, inputs, [*label_files, *model_files])
+    _summarise_trajectories(session, report, as_json, title=f"{len(session.trajectories)} queries → {output}")
+
+
+def _summarise_trajectories(session: Session, report: RichReporter, as_json: bool, title: str) -> None:
+    from robots import load_robot
+
+    robot = load_robot(session.robot)
+    rows = []
+    for index, item in enumerate(session.trajectories):
+        traj = item.trajectory
+        perceived = robot.perceive(traj)
+        solve = traj.solve
+        rows.append(
+            {
+                "index": index,
+                "uid": item.uid,
+                "target": None if traj.target is None else list(traj.target.as_array()),
+                "target_name": item.target_name,
+                "perceived": list(perceived.as_array()),
+                "status": solve.status if solve else "",
+                "success": solve.success if solve else None,
+                "iterations": solve.iterations if solve else None,
+                "duration_s": traj.duration_s,
+            }
+        )
+    if as_json:
+        _emit_json({"trajectories": rows})
+        return
+    from rich.table import Table
+
+    table = Table(title=title, title_justify="left")
+    for column in ("#", "target", "name", "simulated human sees", "solver", "iters", "duration"):
+        table.add_column(column, justify="right" if column in ("#", "iters", "duration") else "left")
+    for row in rows:
+        target = "-" if row["target"] is None else "(" + ", ".join(f"{v:+.2f}" for v in row["target"]) + ")"
+        seen = "(" + ", ".join(f"{v:+.2f}" for v in row["perceived"]) + ")"
+        status = row["status"] + ("" if row["success"] else " [red]✗ not reached[/red]")
+        table.add_row(
+            str(row["index"]),
+            target,
+            row["target_name"],
+            seen,
+            status,
+            str(row["iterations"]),
+            f"{row['duration_s']:.1f} s",
+        )
+    report.show(table)
+
+
+# ----------------------------------------------------------------------------------------- label
+@app.command()
+def label(
+    session_file: Annotated[str, typer.Argument(help="Session with queries ('-' for stdin).")],
+    output: Output,
+    simulated: Annotated[bool, typer.Option("--simulated", help="Label with the simulated human.")] = False,
+    from_csv: Annotated[
+        Path | None, typer.Option("--from-csv", help="Import labels from a CSV file.")
+    ] = None,
+    labeller: Annotated[str | None, typer.Option(help="Name recorded with each label.")] = None,
+    relabel: Annotated[bool, typer.Option(help="Label already-labelled trajectories again.")] = False,
+    quiet: Quiet = False,
+) -> None:
+    """Attach VAD labels to a session's trajectories (simulated human or CSV)."""
+    from vadcli.commands.label import LabelOptions, run_csv, run_simulated
+    from vadcli.errors import InvalidOptionError
+
+    if simulated == (from_csv is not None):
+        raise InvalidOptionError("choose exactly one labeller: --simulated or --from-csv FILE")
+    _check_output(output, [session_file])
+    report = _reporter(quiet)
+    loaded = _load([session_file])[0]
+    if simulated:
+        options = LabelOptions(labeller=labeller or "simulated-human", relabel=relabel)
+        result = run_simulated(loaded.session, options, report=report)
+    else:
+        assert from_csv is not None
+        options = LabelOptions(labeller=labeller or "csv-import", relabel=relabel)
+        result = run_csv(loaded.session, from_csv, options, text_to_vad=_text_to_vad_or_none(), report=report)
+    _write(result, output, [session_file], [loaded])
+    added = len(result.labels) - len(loaded.session.labels)
+    report.info(f"{added} labels → {output} ({len(result.labels)} in all)")
+
+
+def _text_to_vad_or_none() -> Any:
+    try:
+        from lexicon.text import text_to_vad_for_labels  # type: ignore[import-not-found]
+    except ImportError:
+        return None
+    return text_to_vad_for_labels
+
+
+# ----------------------------------------------------------------------------------------- train
+@app.command()
+def train(
+    label_files: Annotated[list[str], typer.Argument(help="Label files (any number; '-' for stdin).")],
+    output: Output,
+    method: Annotated[str, typer.Option(help="ours | sep | sep-all")] = "ours",
+    iterations: Annotated[int, typer.Option(help="Iteration cap (full-batch Adam).")] = 3000,
+    learning_rate: Annotated[float, typer.Option(help="Adam learning rate.")] = 1e-2,
+    l1: Annotated[float, typer.Option(help="L1 weight regularisation.")] = 2e-4,
+    emotions: Annotated[int, typer.Option(help="Evaluation emotions for SEP (2, 4 or 6).")] = 6,
+    seed: Seed = 0,
+    as_json: AsJson = False,
+    quiet: Quiet = False,
+) -> None:
+    """Fit the style model to every label in the given files."""
+    from vadcli.commands.train import TrainOptions, run
+    from vadcli.seeding import check_seed
+
+    check_seed(seed)
+    _check_output(output, label_files, as_json)
+    report = _reporter(quiet)
+    loaded = _load(label_files)
+    options = TrainOptions(
+        method=method,
+        iterations=iterations,
+        learning_rate=learning_rate,
+        l1=l1,
+        seed=seed,
+        evaluation_emotions=emotions,
+    )
+    session = run([f.session for f in loaded], options, report=report)
+    _write(session, output, label_files, loaded)
+    assert session.model is not None
+    training = dict(session.model.training)
+    if as_json:
+        _emit_json({"model": session.model.sha256, "training": training})
+    else:
+        nets = training["networks"]
+        parts = ", ".join(
+            f"{name}: {n.get('labels', 0)} labels, {n.get('iterations', 0)} it, loss {n.get('data_loss', float('nan')):.4f}"
+            for name, n in nets.items()  # type: ignore[union-attr]
+        )
+        report.info(f"trained {method} on {training['labels']} labels → {output} ({parts})")
+
+
+# -------------------------------------------------------------------------------------- generate
+@app.command()
+def generate(
+    model: Annotated[str, typer.Option(help="Model file from `vad train`.")],
+    output: Output,
+    emotion: Annotated[str | None, typer.Option(help="Emotion word (e.g. joy).")] = None,
+    vad: Annotated[str | None, typer.Option(help="Target V,A,D in [-1, 1].")] = None,
+    task_seed: Annotated[int, typer.Option(help="Seed of the random task(s).")] = 0,
+    tasks: Annotated[int, typer.Option(help="Number of random tasks.")] = 1,
+    start: Annotated[float | None, typer.Option(help="VacuumBot start x (px), with --dust.")] = None,
+    dust: Annotated[float | None, typer.Option(help="VacuumBot dust x (px), with --start.")] = None,
+    alpha: Annotated[float, typer.Option(help="Style weight.")] = 100.0,
+    style_iterations: Annotated[int, typer.Option(help="Iteration cap of the style solve.")] = 300,
+    gif: Annotated[
+        Path | None, typer.Option(help="Also write an animated GIF of the first trajectory.")
+    ] = None,
+    png: Annotated[
+        Path | None, typer.Option(help="Also write a PNG frame strip of the first trajectory.")
+    ] = None,
+    lexicon: Annotated[str | None, typer.Option(help="Lexicon for --emotion words.")] = None,
+    as_json: AsJson = False,
+    quiet: Quiet = False,
+) -> None:
+    """Optimise trajectories for a target emotion with a trained style model."""
+    from robots import load_robot
+    from vadcli.commands.generate import GenerateOptions, resolve_target, run
+    from vadcli.errors import InvalidOptionError, PreconditionError
+
+    _check_output(output, [model], as_json)
+    report = _reporter(quiet)
+    loaded = _load([model])[0]
+    record = loaded.session.model
+    if record is None:
+        raise PreconditionError(f"{model}: holds no model (make one with `vad train`)")
+    target = resolve_target(emotion, vad, lexicon)
+    task_list = None
+    if (start is None) != (dust is None):
+        raise InvalidOptionError("give both --start and --dust, or neither")
+    if start is not None and dust is not None:
+        robot = load_robot(record.robot)
+        if not hasattr(robot, "make_task"):
+            raise InvalidOptionError(f"--start/--dust are VacuumBot options; robot is {record.robot}")
+        task_list = [robot.make_task(start, dust)]  # type: ignore[attr-defined]
+    options = GenerateOptions(
+        alpha=alpha, style_iterations=style_iterations, task_seed=task_seed, tasks=tasks
+    )
+    session = run(record, [target], options, tasks=task_list, report=report)
+    _write(session, output, [model], [loaded])
+    _export_pictures(session, gif, png, caption=f"{emotion or vad}")
+    _summarise_trajectories(session, report, as_json, title=f"generated for {emotion or vad} → {output}")
+
+
+def _export_pictures(session: Session, gif: Path | None, png: Path | None, caption: str) -> None:
+    if gif is None and png is None:
+        return
+    from vadcli.exports import write_gif_for, write_strip_for
+
+    first = session.trajectories[0].trajectory
+    if gif is not None:
+        write_gif_for(session.robot, first, gif, caption=caption)
+    if png is not None:
+        write_strip_for(session.robot, first, png, caption=caption)
+
+
+# ------------------------------------------------------------------------------------------ info
+@app.command()
+def info(
+    session_file: Annotated[str, typer.Argument(help="Any vad session file ('-' for stdin).")],
+    as_json: AsJson = False,
+) -> None:
+    """Print a readable summary of a session file."""
+    from vadcli.commands.info import render, summary
+
+    loaded = _load([session_file])[0]
+    data = summary(loaded)
+    if as_json:
+        _emit_json(data)
+        return
+    from rich.console import Console
+
+    Console().print(render(data, loaded.session))
+
+
+# ----------------------------------------------------------------------------------------- demo
+@app.command()
+def demo(
+    out: Annotated[Path, typer.Option(help="Folder for the demo's files.")] = Path("demo-output"),
+    rounds: Annotated[int, typer.Option(help="Teaching rounds.")] = 4,
+    batch: Annotated[int, typer.Option(help="Queries per round.")] = 20,
+    seed: Seed = 0,
+    quiet: Quiet = False,
+) -> None:
+    """The whole teaching loop with the simulated human as teacher, then emotive trajectories and GIFs."""
+    from vadcli.commands.demo import DemoOptions, run
+
+    report = _reporter(quiet)
+    run(DemoOptions(out=out, rounds=rounds, batch=batch, seed=seed), report=report)
+
+
+# ---------------------------------------------------------------------------------------- render
+@app.command()
+def render(
+    session_file: Annotated[str, typer.Argument(help="Session file with trajectories.")],
+    output: Annotated[Path, typer.Option("--output", "-o", help="out.gif or out.png")],
+    index: Annotated[int, typer.Option(help="Which trajectory (0-based).")] = 0,
+) -> None:
+    """Draw one trajectory of a file as an animated GIF or a PNG frame strip."""
+    from vadcli.errors import InvalidOptionError
+    from vadcli.exports import write_gif_for, write_strip_for
+
+    loaded = _load([session_file])[0]
+    items = loaded.session.trajectories
+    if not 0 <= index < len(items):
+        raise InvalidOptionError(
+            f"--index {index} is out of range: {session_file} holds {len(items)} trajectories"
+        )
+    traj = items[index].trajectory
+    caption = items[index].target_name or (str(traj.target) if traj.target else None)
+    suffix = output.suffix.lower()
+    if suffix == ".gif":
+        write_gif_for(loaded.session.robot, traj, output, caption=caption)
+    elif suffix == ".png":
+        write_strip_for(loaded.session.robot, traj, output, caption=caption)
+    else:
+        raise InvalidOptionError(f"{output}: choose a .gif or .png output")
+
+
+@app.command()
+def version() -> None:
+    """Print vad's version."""
+    sys.stdout.write(f"vad {__version__}\n")
+
+
+def _mount_sub_apps() -> None:
+    try:
+        from vadcli.cli_lexicon import lexicon_app
+
+        app.add_typer(lexicon_app, name="lexicon", help="Word lexicons: look up words, add NRC or CSV files.")
+    except ImportError:  # pragma: no cover - the lexicon package is part of vad
+        pass
+    try:
+        from vadcli.cli_lm import lm_app  # type: ignore[import-not-found]
+
+        app.add_typer(lm_app, name="lm", help="The EmoBank-tuned sentence model: train, evaluate, baselines.")
+    except ImportError:
+        pass
+
+
+_mount_sub_apps()
+
+
+@contextmanager
+def _errors() -> Iterator[None]:
+    from vadcli.errors import VadError
+
+    try:
+        yield
+    except VadError as error:
+        message = str(error).splitlines()[0] if str(error) else type(error).__name__
+        sys.stderr.write(f"error: {message}\n")
+        raise SystemExit(error.exit_code) from None
+    except KeyboardInterrupt:
+        sys.stderr.write("error: interrupted; every finished file is on disk, nothing half-written\n")
+        raise SystemExit(130) from None
+    except BrokenPipeError:
+        raise SystemExit(1) from None
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    import click
+
+    with _errors():
+        try:
+            app(args=list(argv) if argv is not None else None, standalone_mode=False)
+        except click.exceptions.Abort:
+            raise KeyboardInterrupt from None
+        except click.exceptions.ClickException as error:
+            error.show()
+            raise SystemExit(error.exit_code) from None
+        except click.exceptions.Exit as error:
+            raise SystemExit(error.exit_code) from None

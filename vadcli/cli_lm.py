@@ -1,0 +1,168 @@
+"""``vad lm``: train, evaluate and compare the sentence-to-VAD model on EmoBank (SPEC §7)."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+import typer
+
+from vadcli.errors import OutputError, PreconditionError, VadError
+
+lm_app = typer.Typer(
+    help="The sentence-to-VAD language model: train it on EmoBank, evaluate it, compare with baselines.",
+    no_args_is_help=True,
+)
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+
+
+def default_emobank() -> Path:
+    """``$VAD_EMOBANK``, else ``../shared/data/emobank/emobank.csv`` next to the repository."""
+    env = os.environ.get("VAD_EMOBANK")
+    if env:
+        return Path(env)
+    return REPO_ROOT.parent / "shared" / "data" / "emobank" / "emobank.csv"
+
+
+def _emobank(path: Path | None) -> Path:
+    chosen = path if path is not None else default_emobank()
+    if not chosen.is_file():
+        raise PreconditionError(f"EmoBank CSV not found at {chosen}; pass --emobank PATH or set VAD_EMOBANK")
+    return chosen
+
+
+def _fail(exc: VadError) -> typer.Exit:
+    typer.echo(f"error: {exc}", err=True)
+    return typer.Exit(exc.exit_code)
+
+
+def _layers(text: str) -> tuple[int, ...]:
+    try:
+        return tuple(int(part) for part in text.replace(",", " ").split())
+    except ValueError:
+        raise typer.BadParameter(f"expected layer numbers like 0,1,2,3,4,5; got {text!r}") from None
+
+
+def _row(name: str, metrics: dict[str, Any]) -> str:
+    r = metrics["pearson_r"]
+    return f"{name:<34} {r['V']:>6.3f} {r['A']:>6.3f} {r['D']:>6.3f} {metrics['mean_r']:>6.3f}"
+
+
+@lm_app.command("train")
+def train(
+    emobank: Path | None = typer.Option(None, "--emobank", help="emobank.csv (default: $VAD_EMOBANK)."),
+    out: Path = typer.Option(
+        Path("sentence_vad_minilm.safetensors"), "-o", "--out", help="Artefact to write."
+    ),
+    epochs: int = typer.Option(4, "--epochs", min=1, help="Passes over the train split."),
+    learning_rate: float = typer.Option(1e-3, "--lr", help="AdamW learning rate of the LoRA factors."),
+    rank: int = typer.Option(8, "--rank", min=0, help="LoRA rank (0: train the head only)."),
+    layers: str = typer.Option("0,1,2,3,4,5", "--layers", help="Encoder layers that get LoRA adapters."),
+    pooling: str = typer.Option("mean", "--pooling", help="mean or cls."),
+    seed: int = typer.Option(0, "--seed"),
+    threads: int | None = typer.Option(None, "--threads", min=1, help="torch threads (default: torch's)."),
+    force: bool = typer.Option(False, "--force", help="Overwrite an existing artefact."),
+    as_json: bool = typer.Option(False, "--json", help="Print the artefact's metadata as JSON."),
+) -> None:
+    """Fine-tune MiniLM (LoRA + linear head) on EmoBank train; report dev and test Pearson r."""
+    from lexicon.sentence_train import TrainOptions, TrainProgress, train_sentence_model
+
+    def report(event: TrainProgress) -> None:
+        if event.stage == "train":
+            typer.echo(
+                f"  step {event.step}/{event.total_steps}  epoch {event.epoch}  loss {event.loss:.4f}",
+                err=True,
+            )
+        elif event.stage == "epoch":
+            r = event.metrics["pearson_r"]
+            typer.echo(f"epoch {event.epoch}: dev r V {r['V']:.3f} A {r['A']:.3f} D {r['D']:.3f}", err=True)
+        elif event.message:
+            typer.echo(event.message, err=True)
+
+    try:
+        data = _emobank(emobank)
+        if out.exists() and not force:
+            raise OutputError(f"{out} exists; pass --force to overwrite it")
+        options = TrainOptions(
+            epochs=epochs,
+            learning_rate=learning_rate,
+            lora_rank=rank,
+            lora_layers=_layers(layers),
+            pooling=pooling,
+            seed=seed,
+            threads=threads,
+        )
+        meta = train_sentence_model(data, out, options, report=report)
+    except VadError as exc:
+        raise _fail(exc) from None
+    if as_json:
+        typer.echo(json.dumps(meta, indent=2))
+        return
+    typer.echo(
+        f"wrote {out} ({meta['artefact_bytes'] / 1e6:.2f} MB) in {meta['timing']['total_seconds']:.0f} s"
+    )
+    typer.echo(f"{'split':<34} {'V':>6} {'A':>6} {'D':>6} {'mean':>6}")
+    for split in ("dev", "test"):
+        typer.echo(_row(split, meta["metrics"][split]))
+
+
+@lm_app.command("evaluate")
+def evaluate(
+    emobank: Path | None = typer.Option(None, "--emobank", help="emobank.csv (default: $VAD_EMOBANK)."),
+    split: str = typer.Option("test", "--split", help="train, dev or test."),
+    model: Path | None = typer.Option(None, "--model", help="Artefact (default: the shipped one)."),
+    as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON."),
+) -> None:
+    """Pearson r and MSE of the sentence model on an EmoBank split."""
+    from lexicon.sentence_train import evaluate_sentence_model
+
+    try:
+        result = evaluate_sentence_model(_emobank(emobank), split=split, artefact=model)
+    except VadError as exc:
+        raise _fail(exc) from None
+    if as_json:
+        typer.echo(json.dumps(result, indent=2))
+        return
+    typer.echo(f"{result['model']} {result['version']} on EmoBank {split} ({result['n']} sentences)")
+    typer.echo(f"{'':<34} {'V':>6} {'A':>6} {'D':>6} {'mean':>6}")
+    typer.echo(_row("Pearson r", result))
+    mse = result["mse"]
+    typer.echo(f"{'MSE (1..5 scale)':<34} {mse['V']:>6.4f} {mse['A']:>6.4f} {mse['D']:>6.4f}")
+
+
+@lm_app.command("baselines")
+def baselines(
+    emobank: Path | None = typer.Option(None, "--emobank", help="emobank.csv (default: $VAD_EMOBANK)."),
+    split: str = typer.Option("test", "--split", help="dev or test."),
+    ridge: bool = typer.Option(True, "--ridge/--no-ridge", help="Include frozen encoder + ridge (~1 min)."),
+    as_json: bool = typer.Option(False, "--json", help="Print the results as JSON."),
+) -> None:
+    """Lexicon-only, frozen encoder + ridge, and the shipped model on an EmoBank split."""
+    from lexicon.sentence_train import evaluate_sentence_model, lexicon_baseline, ridge_baseline
+
+    if split not in ("dev", "test"):
+        raise _fail(PreconditionError(f"--split must be dev or test, got {split!r}"))
+    rows: list[tuple[str, dict[str, Any]]] = []
+    try:
+        data = _emobank(emobank)
+        rows.append(("Warriner word average", lexicon_baseline(data)[split]))
+        if ridge:
+            typer.echo("embedding EmoBank with the frozen encoder ...", err=True)
+            result = ridge_baseline(data)
+            rows.append((f"frozen MiniLM + ridge (a={result['alpha']:g})", result[split]))
+        shipped = evaluate_sentence_model(data, split=split)
+        rows.append((f"{shipped['model']} (shipped)", shipped))
+    except VadError as exc:
+        raise _fail(exc) from None
+    if as_json:
+        typer.echo(json.dumps({name: metrics for name, metrics in rows}, indent=2))
+        return
+    typer.echo(f"EmoBank {split}, Pearson r")
+    typer.echo(f"{'method':<34} {'V':>6} {'A':>6} {'D':>6} {'mean':>6}")
+    for name, metrics in rows:
+        typer.echo(_row(name, metrics))
+    sys.stdout.flush()

@@ -1,0 +1,113 @@
+"""Human output: a Reporter that library code takes, writing to stderr with rich (quiet when asked).
+
+stdout carries data only (session bytes for ``-o -``, or JSON with ``--json``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any, Protocol
+
+
+class ProgressTask(Protocol):
+    def advance(self, amount: float = 1.0) -> None: ...
+
+    def update(self, completed: float, total: float | None = None) -> None: ...
+
+
+class Reporter(Protocol):
+    def info(self, message: str) -> None: ...
+
+    def warn(self, message: str) -> None: ...
+
+    def show(self, renderable: Any) -> None: ...
+
+    def progress(self, description: str, total: float) -> Any:
+        """A context manager yielding a ProgressTask."""
+        ...
+
+
+class _NullTask:
+    def advance(self, amount: float = 1.0) -> None:
+        pass
+
+    def update(self, completed: float, total: float | None = None) -> None:
+        pass
+
+
+class NullReporter:
+    """Says nothing (library default, ``--quiet``)."""
+
+    def info(self, message: str) -> None:
+        pass
+
+    def warn(self, message: str) -> None:
+        pass
+
+    def show(self, renderable: Any) -> None:
+        pass
+
+    @contextmanager
+    def progress(self, description: str, total: float) -> Iterator[ProgressTask]:
+        yield _NullTask()
+
+
+NULL_REPORTER = NullReporter()
+
+
+class _RichTask:
+    def __init__(self, progress: Any, task_id: Any) -> None:
+        self._progress = progress
+        self._task_id = task_id
+
+    def advance(self, amount: float = 1.0) -> None:
+        self._progress.advance(self._task_id, amount)
+
+    def update(self, completed: float, total: float | None = None) -> None:
+        self._progress.update(self._task_id, completed=completed, total=total)
+
+
+class RichReporter:
+    """Writes to stderr; progress bars (count, rate, ETA) only when stderr is a terminal."""
+
+    def __init__(self, quiet: bool = False) -> None:
+        from rich.console import Console
+
+        self.console = Console(stderr=True, quiet=quiet, highlight=False)
+        self.quiet = quiet
+
+    def info(self, message: str) -> None:
+        self.console.print(message)
+
+    def warn(self, message: str) -> None:
+        self.console.print(f"[yellow]warning:[/yellow] {message}")
+
+    def show(self, renderable: Any) -> None:
+        self.console.print(renderable)
+
+    @contextmanager
+    def progress(self, description: str, total: float) -> Iterator[ProgressTask]:
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+            TimeElapsedColumn,
+            TimeRemainingColumn,
+        )
+
+        if self.quiet or not self.console.is_terminal:
+            yield _NullTask()
+            return
+        columns = (
+            TextColumn("{task.description}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TimeElapsedColumn(),
+            TextColumn("eta"),
+            TimeRemainingColumn(),
+        )
+        with Progress(*columns, console=self.console, transient=True) as progress:
+            task_id = progress.add_task(description, total=total)
+            yield _RichTask(progress, task_id)

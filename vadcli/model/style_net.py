@@ -1,0 +1,165 @@
+"""The style discriminator f_theta: trajectory -> emotion space (SPEC §2), a PointNet-like network.
+
+Per waypoint: ``h_n = elu(W_w x_n + b_w)``; pooling: ``z = [mean_n h_n, logsumexp_n h_n]``; then
+``r = elu(W_h z + b_h)`` and ``f = tanh(W_o r + b_o)`` (3 outputs, kind ``"vad"``). The SEP baselines
+use kind ``"cost"``: no head, the output is ``o = W_h z + b_h`` (no ELU) and the cost is mean(o^2).
+
+Parameters (the HDF5 dataset names, shared with the CasADi back end):
+``waypoint.weight`` (H1, F), ``waypoint.bias`` (H1,), ``hidden.weight`` (H2, 2 H1), ``hidden.bias``
+(H2,), and for kind "vad" ``head.weight`` (3, H2), ``head.bias`` (3,).
+
+Variable-length trajectories are batched with padding and a boolean mask (B, T); padded waypoints
+take no part in either pooling.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import torch
+from torch import nn
+
+from vadcli.errors import SessionFileError
+
+NetworkKind = Literal["vad", "cost"]
+
+
+@dataclass(frozen=True)
+class Architecture:
+    feature_dim: int
+    waypoint_hidden: int
+    trajectory_hidden: int
+    kind: NetworkKind = "vad"
+
+    def as_dict(self) -> dict[str, object]:
+        return {
+            "feature_dim": self.feature_dim,
+            "waypoint_hidden": self.waypoint_hidden,
+            "trajectory_hidden": self.trajectory_hidden,
+            "kind": self.kind,
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, object]) -> Architecture:
+        kind = str(data.get("kind", "vad"))
+        if kind not in ("vad", "cost"):
+            raise SessionFileError(f"unknown network kind {kind!r}")
+        return cls(
+            feature_dim=int(data["feature_dim"]),  # type: ignore[call-overload]
+            waypoint_hidden=int(data["waypoint_hidden"]),  # type: ignore[call-overload]
+            trajectory_hidden=int(data["trajectory_hidden"]),  # type: ignore[call-overload]
+            kind=kind,  # type: ignore[arg-type]
+        )
+
+    def parameter_shapes(self) -> dict[str, tuple[int, ...]]:
+        h1, h2 = self.waypoint_hidden, self.trajectory_hidden
+        shapes: dict[str, tuple[int, ...]] = {
+            "waypoint.weight": (h1, self.feature_dim),
+            "waypoint.bias": (h1,),
+            "hidden.weight": (h2, 2 * h1),
+            "hidden.bias": (h2,),
+        }
+        if self.kind == "vad":
+            shapes["head.weight"] = (3, h2)
+            shapes["head.bias"] = (3,)
+        return shapes
+
+
+class StyleNet(nn.Module):
+    def __init__(self, architecture: Architecture) -> None:
+        super().__init__()
+        self.architecture = architecture
+        a = architecture
+        self.waypoint = nn.Linear(a.feature_dim, a.waypoint_hidden, dtype=torch.float64)
+        self.hidden = nn.Linear(2 * a.waypoint_hidden, a.trajectory_hidden, dtype=torch.float64)
+        self.head = nn.Linear(a.trajectory_hidden, 3, dtype=torch.float64) if a.kind == "vad" else None
+
+    def forward(self, features: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """features (B, T, F), mask (B, T) bool -> (B, 3) VAD (kind "vad") or (B, H2) (kind "cost")."""
+        h = nn.functional.elu(self.waypoint(features))
+        weights = mask.to(h.dtype)[..., None]
+        mean = (h * weights).sum(1) / weights.sum(1).clamp(min=1.0)
+        masked = torch.where(mask[..., None], h, torch.full_like(h, -torch.inf))
+        pooled = torch.logsumexp(masked, dim=1)
+        z = self.hidden(torch.cat([mean, pooled], -1))
+        if self.head is None:
+            return z
+        return torch.tanh(self.head(nn.functional.elu(z)))
+
+    def style_cost(
+        self, features: torch.Tensor, mask: torch.Tensor, target: torch.Tensor | None
+    ) -> torch.Tensor:
+        """(B,) style cost: mean_d (f - e)^2 for kind "vad" (target (B, 3)), mean(o^2) for kind "cost"."""
+        out = self(features, mask)
+        if self.head is None:
+            return (out**2).mean(-1)
+        assert target is not None
+        return ((out - target) ** 2).mean(-1)
+
+    def l1_penalty(self) -> torch.Tensor:
+        """Sum of |w| over weight matrices (not biases)."""
+        total = self.waypoint.weight.abs().sum() + self.hidden.weight.abs().sum()
+        if self.head is not None:
+            total = total + self.head.weight.abs().sum()
+        return total
+
+    # ------------------------------------------------------------------- weights as arrays
+    def weights(self) -> dict[str, np.ndarray]:
+        return {name: tensor.detach().cpu().numpy().copy() for name, tensor in self.state_dict().items()}
+
+    @classmethod
+    def from_weights(cls, architecture: Architecture, weights: dict[str, np.ndarray]) -> StyleNet:
+        expected = architecture.parameter_shapes()
+        if set(weights) != set(expected):
+            raise SessionFileError(
+                f"network weights {sorted(weights)} do not match the architecture's {sorted(expected)}"
+            )
+        for name, shape in expected.items():
+            if tuple(weights[name].shape) != shape:
+                raise SessionFileError(f"weight {name} has shape {weights[name].shape}, expected {shape}")
+            if not np.all(np.isfinite(weights[name])):
+                raise SessionFileError(f"weight {name} contains NaN or infinite values")
+        net = cls(architecture)
+        net.load_state_dict({k: torch.as_tensor(np.asarray(v, dtype=np.float64)) for k, v in weights.items()})
+        return net
+
+
+def weights_hash(weights: dict[str, np.ndarray]) -> str:
+    """SHA-256 over the parameter names, shapes and float64 bytes, in name order."""
+    digest = hashlib.sha256()
+    for name in sorted(weights):
+        array = np.ascontiguousarray(weights[name], dtype=np.float64)
+        digest.update(name.encode())
+        digest.update(str(array.shape).encode())
+        digest.update(array.tobytes())
+    return digest.hexdigest()
+
+
+def pad_features(features: list[np.ndarray]) -> tuple[torch.Tensor, torch.Tensor]:
+    """Stack variable-length (T_i, F) arrays into (B, T_max, F) and a (B, T_max) mask."""
+    longest = max(f.shape[0] for f in features)
+    dim = features[0].shape[1]
+    batch = np.zeros((len(features), longest, dim))
+    mask = np.zeros((len(features), longest), dtype=bool)
+    for i, f in enumerate(features):
+        batch[i, : f.shape[0]] = f
+        mask[i, : f.shape[0]] = True
+    return torch.as_tensor(batch), torch.as_tensor(mask)
+
+
+@dataclass(frozen=True)
+class StyleTerm:
+    """The style part of one trajectory's objective: alpha * cost of ``network`` against ``target``.
+
+    For kind "vad" the cost is mean_d (f(xi)_d - target_d)^2; for kind "cost" (SEP) it is mean(o^2)
+    and ``target`` is None (it names the emotion only for the record).
+    """
+
+    architecture: Architecture
+    weights: dict[str, np.ndarray]
+    target: np.ndarray | None
+    """Shape (3,) for kind "vad"."""
+    alpha: float

@@ -1,0 +1,375 @@
+"""Batched single-shooting trajectory optimisation for torch robots (VacuumBot).
+
+Decision variables per trajectory: controls u (T, U), kept inside [-1, 1] by projection after every
+step (so the control box holds exactly), and one shared time step dt = exp(lerp(log lo, log hi,
+sigmoid(l))) inside the robot's bounds. Objective (SPEC §1, §4):
+
+    J = base_cost + alpha * style_cost + penalty * max(0, g_success + margin)
+
+Two stages: a base solve (alpha = 0) from the robot's warm start, then the style solve warm-started from
+it. Every trajectory of a batch is optimised at once (Adam's per-parameter steps keep them independent),
+and each keeps the best iterate that satisfies the success constraint. A trajectory that never does is
+returned flagged (``SolveRecord.success`` False, status ``"infeasible"``), never passed off as solved.
+Iteration caps only; no wall-clock caps.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from robots.base import TorchRobot
+from vadcli.errors import InvalidOptionError
+from vadcli.model.style_net import StyleNet, StyleTerm, weights_hash
+from vadcli.types import VAD, SolveRecord, Task, Trajectory
+
+Progress = Callable[[int, int], None]
+"""progress(done_iterations, total_iterations)"""
+
+StyleFunction = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
+"""style(states (B, T+1, S), dt (B,), active (B, T)) -> (B,) style cost."""
+
+
+@dataclass(frozen=True)
+class PlanOptions:
+    alpha: float = 100.0
+    """Weight of the style cost against the base cost (mean |u|, at most 1)."""
+    base_iterations: int = 100
+    style_iterations: int = 300
+    learning_rate: float = 0.01
+    dt_learning_rate: float = 0.05
+    projection_steps: int = 2
+    success_margin: float = 0.5
+    """The optimiser aims for g <= -margin (half the claim radius) to leave room for execution."""
+    penalty: float = 100.0
+    """Exact-penalty weight on the success constraint."""
+    check_every: int = 50
+    relative_tolerance: float = 1e-3
+    """Stop a stage when no trajectory improved its best objective by this fraction over check_every."""
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.alpha) and self.alpha >= 0):
+            raise InvalidOptionError(f"--alpha must be a non-negative number, got {self.alpha}")
+        if self.base_iterations < 0 or self.style_iterations < 0:
+            raise InvalidOptionError("iteration limits must be non-negative")
+        if not (self.learning_rate > 0 and math.isfinite(self.learning_rate)):
+            raise InvalidOptionError(f"--learning-rate must be positive, got {self.learning_rate}")
+        if self.check_every <= 0:
+            raise InvalidOptionError("check_every must be positive")
+
+
+def style_function_from_terms(
+    robot: TorchRobot, tasks: Sequence[Task], terms: Sequence[StyleTerm | None]
+) -> tuple[StyleFunction | None, torch.Tensor]:
+    """One style function for a batch whose trajectories may use different networks and targets.
+
+    Returns the function (None when no trajectory has a style term) and alpha per trajectory (B,).
+    """
+    alphas = torch.tensor([0.0 if t is None else t.alpha for t in terms], dtype=torch.float64)
+    groups: dict[str, tuple[StyleNet, list[int]]] = {}
+    targets = torch.zeros(len(terms), 3, dtype=torch.float64)
+    for index, term in enumerate(terms):
+        if term is None:
+            continue
+        key = weights_hash(term.weights) + term.architecture.kind
+        if key not in groups:
+            net = StyleNet.from_weights(term.architecture, term.weights)
+            net.requires_grad_(False)
+            groups[key] = (net, [])
+        groups[key][1].append(index)
+        if term.target is not None:
+            targets[index] = torch.as_tensor(np.asarray(term.target, dtype=np.float64))
+    if not groups:
+        return None, alphas
+    task_tensor = robot.task_tensor(list(tasks))
+
+    def style(states: torch.Tensor, dt: torch.Tensor, active: torch.Tensor) -> torch.Tensor:
+        features = robot.torch_features(states, dt, task_tensor)
+        cost = torch.zeros(states.shape[0], dtype=states.dtype)
+        for net, indices in groups.values():
+            idx = torch.tensor(indices)
+            group_cost = net.style_cost(features[idx], active[idx], targets[idx])
+            cost = cost.index_put((idx,), group_cost)
+        return cost
+
+    return style, alphas
+
+
+class _Batch:
+    """Tensors of one batch: padded controls, masks, the time-step parameter and the rollout.
+
+    Controls are optimised in time-scaled form: the applied control is ``u = v * (dt0 / dt) ** e``
+    with the robot's exponent e per channel (2 for channels whose path should not change when the motion
+    is slowed down), so a change of dt changes the speed of a motion rather than where it goes. The box
+    |u| <= 1 becomes |v| <= (dt / dt0) ** e, enforced by projection.
+    """
+
+    def __init__(
+        self, robot: TorchRobot, tasks: Sequence[Task], rollout: Callable[..., torch.Tensor]
+    ) -> None:
+        self.robot = robot
+        self.tasks = list(tasks)
+        self.horizons = [robot.horizon(t) for t in tasks]
+        steps = max(self.horizons)
+        size = len(tasks)
+        self.active = torch.zeros(size, steps, dtype=torch.bool)
+        controls = torch.zeros(size, steps, len(robot.spec.control_names), dtype=torch.float64)
+        for i, (task, horizon) in enumerate(zip(tasks, self.horizons, strict=True)):
+            self.active[i, :horizon] = True
+            controls[i, :horizon] = torch.as_tensor(robot.initial_controls(task))
+        self.initial = torch.as_tensor(np.stack([robot.initial_state(t) for t in tasks]))
+        self.task_tensor = robot.task_tensor(self.tasks)
+        self.initial_controls = controls
+        low, high = robot.spec.dt_bounds_s
+        self.nominal_dt = robot.spec.nominal_dt_s
+        self.log_low, self.log_high = math.log(low), math.log(high)
+        fraction = (math.log(self.nominal_dt) - self.log_low) / (self.log_high - self.log_low)
+        self.initial_logit = torch.full((size,), math.log(fraction / (1.0 - fraction)), dtype=torch.float64)
+        self.exponents = torch.as_tensor(robot.control_time_exponents, dtype=torch.float64)
+        self.projection_weights = torch.as_tensor(robot.success_projection_weights, dtype=torch.float64)
+        self.rollout = rollout
+
+    def dt(self, logit: torch.Tensor) -> torch.Tensor:
+        return torch.exp(self.log_low + torch.sigmoid(logit) * (self.log_high - self.log_low))
+
+    def scale(self, dt: torch.Tensor) -> torch.Tensor:
+        """(B, 1, U): applied control = scaled variable * scale."""
+        return ((self.nominal_dt / dt)[:, None, None]) ** self.exponents
+
+    def clamp_(self, variables: torch.Tensor, dt: torch.Tensor) -> None:
+        limit = 1.0 / self.scale(dt)
+        variables.copy_(torch.maximum(torch.minimum(variables, limit), -limit) * self.active[..., None])
+
+    def states(self, variables: torch.Tensor, dt: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        controls = variables * self.scale(dt)
+        return controls, self.rollout(self.initial, controls, dt, self.active)
+
+
+def plan(
+    robot: TorchRobot,
+    tasks: Sequence[Task],
+    styles: Sequence[StyleTerm | None],
+    options: PlanOptions | None = None,
+    *,
+    progress: Progress | None = None,
+    rollout: Callable[..., torch.Tensor] | None = None,
+    style_override: tuple[StyleFunction, torch.Tensor] | None = None,
+) -> list[Trajectory]:
+    """Optimise one trajectory per (task, style term); returns them in order, each with its SolveRecord.
+
+    ``style_override`` (a style function and alpha per trajectory) replaces the networks of ``styles``;
+    benchmarks use it to optimise against the simulated human itself.
+    """
+    options = options or PlanOptions()
+    if len(tasks) != len(styles):
+        raise InvalidOptionError(f"{len(tasks)} tasks but {len(styles)} style terms")
+    if not tasks:
+        return []
+    for task in tasks:
+        robot.validate_task(task)
+    rollout = rollout or _default_rollout(robot)
+    batch = _Batch(robot, tasks, rollout)
+    if style_override is not None:
+        style, alphas = style_override
+    else:
+        style, alphas = style_function_from_terms(robot, tasks, styles)
+    total = options.base_iterations + (options.style_iterations if style is not None else 0)
+    done = [0]
+
+    def tick(n: int) -> None:
+        done[0] += n
+        if progress is not None:
+            progress(done[0], total)
+
+    start = time.perf_counter()
+    controls, logit, base_stats = _optimise(
+        batch,
+        batch.initial_controls,
+        batch.initial_logit,
+        None,
+        alphas,
+        options,
+        options.base_iterations,
+        tick,
+    )
+    base_time = time.perf_counter() - start
+    base_logit = logit
+    style_stats = base_stats
+    if style is not None:
+        controls, logit, style_stats = _optimise(
+            batch, controls, logit, style, alphas, options, options.style_iterations, tick
+        )
+    wall = time.perf_counter() - start
+    with torch.no_grad():
+        dt = batch.dt(logit)
+        states = batch.rollout(batch.initial, controls, dt, batch.active)  # controls are applied ones
+        base_dt = batch.dt(base_logit)
+        style_cost = style(states, dt, batch.active) if style is not None else torch.zeros(len(tasks))
+    trajectories = []
+    for i, task in enumerate(tasks):
+        horizon = batch.horizons[i]
+        term = styles[i]
+        traj_states = states[i, : horizon + 1].numpy().copy()
+        traj_controls = controls[i, :horizon].numpy().copy()
+        dts = np.full(horizon, float(dt[i]))
+        styled = style is not None and float(alphas[i]) > 0
+        stats = style_stats if styled else base_stats
+        success_value = float(stats["best_g"][i])
+        solved = bool(stats["found"][i])
+        record = SolveRecord(
+            status=("converged" if stats["converged"][i] else "max_iterations") if solved else "infeasible",
+            iterations=int(base_stats["iterations"][i])
+            + (int(style_stats["iterations"][i]) if styled else 0),
+            constraint_violation=max(0.0, success_value),
+            wall_time_s=wall / len(tasks),
+            success=solved and success_value <= 0.0,
+            objective=float(stats["best"][i]),
+            style_cost=float(style_cost[i]) if styled else float("nan"),
+        )
+        base_record = {
+            "status": "converged" if base_stats["converged"][i] else "max_iterations",
+            "iterations": int(base_stats["iterations"][i]),
+            "success": bool(base_stats["found"][i]) and float(base_stats["best_g"][i]) <= 0.0,
+            "constraint_violation": max(0.0, float(base_stats["best_g"][i])),
+            "dt": float(base_dt[i]),
+            "wall_time_s": base_time / len(tasks),
+        }
+        target = None
+        if term is not None and term.target is not None:
+            target = VAD.from_array(term.target)
+        trajectories.append(
+            Trajectory(
+                task=task,
+                states=traj_states,
+                controls=traj_controls,
+                dts=dts,
+                target=target,
+                solve=record,
+                meta={
+                    "base_solve": base_record,
+                    "alpha": float(alphas[i]),
+                    "network_kind": term.architecture.kind if term is not None else "none",
+                },
+            )
+        )
+    return trajectories
+
+
+def _default_rollout(robot: TorchRobot) -> Callable[..., torch.Tensor]:
+    if robot.spec.name == "vacuumbot":
+        from robots.vacuumbot.fast_rollout import fast_rollout
+
+        parameters = robot.parameters  # type: ignore[attr-defined]
+        return lambda initial, controls, dt, active: fast_rollout(initial, controls, dt, active, parameters)
+    return robot.rollout
+
+
+def _optimise(
+    batch: _Batch,
+    controls: torch.Tensor,
+    logit: torch.Tensor,
+    style: StyleFunction | None,
+    alphas: torch.Tensor,
+    options: PlanOptions,
+    iterations: int,
+    tick: Callable[[int], None],
+) -> tuple[torch.Tensor, torch.Tensor, dict[str, np.ndarray]]:
+    """Adam on (controls, dt) with a success-constraint projection after every step.
+
+    The projection is a Gauss-Newton step on g (weighted by the robot's projection weights) for every
+    trajectory whose success value is above -margin; it keeps iterates near the feasible set, which
+    a penalty alone does not (one Adam step moves the cart's final position by tens of pixels).
+    """
+    size = controls.shape[0]
+    variables = (controls / batch.scale(batch.dt(logit))).clone().requires_grad_(True)
+    ell = logit.clone().requires_grad_(True)
+    optimiser = torch.optim.Adam(
+        [
+            {"params": [variables], "lr": options.learning_rate},
+            {"params": [ell], "lr": options.dt_learning_rate},
+        ]
+    )
+    best = torch.full((size,), math.inf, dtype=torch.float64)
+    best_g = torch.full((size,), math.inf, dtype=torch.float64)
+    found = torch.zeros(size, dtype=torch.bool)
+    best_controls = controls.clone()
+    best_ell = logit.clone()
+    last_check = best.clone()
+    used = torch.zeros(size, dtype=torch.int64)
+    running = torch.ones(size, dtype=torch.bool)
+    converged = torch.zeros(size, dtype=torch.bool)
+    for iteration in range(iterations + 1):
+        dt = batch.dt(ell)
+        applied, states = batch.states(variables, dt)
+        g = batch.robot.torch_success_error(states[:, -1], batch.task_tensor)
+        objective = batch.robot.torch_base_cost(applied, batch.active)
+        if style is not None:
+            objective = objective + alphas * style(states, dt, batch.active)
+        with torch.no_grad():
+            feasible = g <= 0.0
+            # Rank iterates: feasible ones by objective; until one is feasible, by constraint value.
+            better = (feasible & (~found | (objective < best))) | (~found & ~feasible & (g < best_g))
+            better &= running
+            best = torch.where(better & feasible, objective.detach(), best)
+            best_g = torch.where(better, g.detach(), best_g)
+            found |= better & feasible
+            best_controls[better] = applied.detach()[better]
+            best_ell[better] = ell.detach()[better]
+        if iteration == iterations:
+            break
+        if iteration > 0 and iteration % options.check_every == 0:
+            threshold = last_check - options.relative_tolerance * last_check.abs() - 1e-12
+            improved = ~torch.isfinite(last_check) | (best < threshold)
+            newly_done = running & found & ~improved
+            converged |= newly_done
+            running &= ~newly_done
+            last_check = best.clone()
+            if not bool(running.any()):
+                break
+        penalty = options.penalty * torch.relu(g + options.success_margin)
+        loss = ((objective + penalty) * running).sum()
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+        with torch.no_grad():
+            batch.clamp_(variables, batch.dt(ell))
+        _project(batch, variables, ell.detach(), running, options)
+        used += running.to(torch.int64)
+        tick(1)
+    remaining = iterations - int(used.max()) if iterations else 0
+    if remaining > 0:
+        tick(remaining)
+    stats = {
+        "best": best.numpy(),
+        "best_g": best_g.numpy(),
+        "found": found.numpy(),
+        "iterations": used.numpy(),
+        "converged": converged.numpy(),
+    }
+    return best_controls, best_ell, stats
+
+
+def _project(
+    batch: _Batch, variables: torch.Tensor, logit: torch.Tensor, running: torch.Tensor, options: PlanOptions
+) -> None:
+    dt = batch.dt(logit)
+    for _ in range(options.projection_steps):
+        trial = variables.detach().clone().requires_grad_(True)
+        _, states = batch.states(trial, dt)
+        g = batch.robot.torch_success_error(states[:, -1], batch.task_tensor)
+        needs = running & (g.detach() > -options.success_margin)
+        if not bool(needs.any()):
+            return
+        (g * needs).sum().backward()
+        with torch.no_grad():
+            assert trial.grad is not None
+            weighted = trial.grad * batch.projection_weights
+            curvature = (trial.grad * weighted).sum((1, 2)).clamp(min=1e-12)
+            step = torch.where(needs, (g + options.success_margin) / curvature, torch.zeros_like(g))
+            variables.sub_(step[:, None, None] * weighted)
+            batch.clamp_(variables, dt)

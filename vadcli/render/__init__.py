@@ -1,0 +1,1 @@
+"""Pillow renderers that draw planned or executed trajectories as frames, GIFs and strips."""

@@ -1,0 +1,291 @@
+"""Draw VacuumBot trajectories with Pillow: single frames, animated GIFs and PNG strips (no display).
+
+Side view of the 1280 px wide world: a caption band on top (caption on the left, time on the right),
+the floor near the bottom, the dust as a brown blob on the floor, a faint trace of the cart's path so
+far, the cart (rounded body, two wheels, a shadow when it jumps) and its telescoping arm drawn from the
+pivot to the tip given by the model's ``tip_position``. States are interpolated linearly in time
+between waypoints. Frames are drawn at twice the size and box-filtered down, so edges are smooth while
+the inside of every shape keeps its exact colour (``DUST_RGB``, ``CART_RGB``).
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+from PIL import Image, ImageDraw, ImageFont
+
+from robots.vacuumbot.model import ARM_PIVOT_HEIGHT, CART_HEIGHT, CART_WIDTH, WORLD_WIDTH, tip_position
+from vadcli.errors import InvalidInputError
+from vadcli.types import FloatArray, Trajectory
+
+DEFAULT_SIZE = (640, 200)
+VIEW_HEIGHT = 320.0
+"""World height (px above the floor) that fits in the drawing area."""
+SUPERSAMPLE = 2
+
+BACKGROUND_RGB = (247, 244, 237)
+GROUND_RGB = (233, 226, 211)
+FLOOR_RGB = (92, 84, 112)
+BAND_RGB = (43, 45, 66)
+BAND_TEXT_RGB = (237, 242, 244)
+TRACE_RGB = (168, 218, 220)
+SHADOW_RGB = (214, 206, 190)
+DUST_RGB = (127, 85, 57)
+CART_RGB = (42, 157, 143)
+CART_EDGE_RGB = (29, 111, 101)
+STRIPE_RGB = (233, 196, 106)
+WHEEL_RGB = (38, 70, 83)
+HUB_RGB = (222, 226, 230)
+ARM_RGB = (231, 111, 81)
+ARM_INNER_RGB = (244, 162, 97)
+JOINT_RGB = (156, 61, 42)
+
+WHEEL_RADIUS = 14.0
+WHEEL_OFFSET = 55.0
+BODY_CLEARANCE = 10.0
+"""The body is drawn from this height (px) above the cart's base, so a crouch stays above the floor."""
+SLEEVE_LENGTH = 56.0
+DUST_RADIUS = 9.0
+
+
+@lru_cache(maxsize=16)
+def _font(size: int) -> ImageFont.FreeTypeFont | ImageFont.ImageFont:
+    try:
+        return ImageFont.load_default(size=size)
+    except (TypeError, OSError):  # Pillow without FreeType: the fixed bitmap font
+        return ImageFont.load_default()
+
+
+def _check_size(size: tuple[int, int]) -> tuple[int, int]:
+    width, height = int(size[0]), int(size[1])
+    if width < 64 or height < 48:
+        raise InvalidInputError(f"frame size must be at least 64 x 48 px, got {width} x {height}")
+    return width, height
+
+
+def state_at(trajectory: Trajectory, time_s: float) -> FloatArray:
+    """The state (6,) at ``time_s``, linearly interpolated between waypoints (clamped to the plan)."""
+    times = trajectory.times
+    t = float(np.clip(time_s, 0.0, times[-1]))
+    return np.array([np.interp(t, times, trajectory.states[:, j]) for j in range(trajectory.states.shape[1])])
+
+
+class _Layout:
+    """World (px, y up) to image (px, y down) mapping for one frame size, at the supersampled scale."""
+
+    def __init__(self, size: tuple[int, int]) -> None:
+        width, height = size
+        self.width, self.height = width * SUPERSAMPLE, height * SUPERSAMPLE
+        self.band = max(16, round(height * 0.12)) * SUPERSAMPLE
+        ground = max(8, round(height * 0.08)) * SUPERSAMPLE
+        self.floor = self.height - ground
+        self.scale = min(self.width / WORLD_WIDTH, (self.floor - self.band) / VIEW_HEIGHT)
+        self.left = (self.width - WORLD_WIDTH * self.scale) / 2.0
+
+    def point(self, x: float, y: float) -> tuple[float, float]:
+        return self.left + self.scale * x, self.floor - self.scale * y
+
+    def length(self, value: float) -> float:
+        return value * self.scale
+
+
+def _draw_scene(
+    trajectory: Trajectory, time_s: float, caption: str | None, size: tuple[int, int]
+) -> Image.Image:
+    layout = _Layout(size)
+    image = Image.new("RGB", (layout.width, layout.height), BACKGROUND_RGB)
+    draw = ImageDraw.Draw(image)
+    s = layout.scale
+
+    # Ground and floor line.
+    draw.rectangle((0, layout.floor, layout.width, layout.height), fill=GROUND_RGB)
+    draw.line((0, layout.floor, layout.width, layout.floor), fill=FLOOR_RGB, width=max(2, round(2.5 * s)))
+
+    # Dust: a blob sitting on the floor with two specks beside it.
+    dust_x = float(trajectory.task.params["dust_x"])
+    cx, cy = layout.point(dust_x, DUST_RADIUS * 0.8)
+    r = max(3.0 * SUPERSAMPLE, layout.length(DUST_RADIUS))
+    draw.ellipse((cx - r, cy - r * 0.8, cx + r, cy + r * 0.8), fill=DUST_RGB)
+    for dx, dy, rr in ((-1.6, -0.1, 0.35), (1.5, -0.3, 0.28)):
+        draw.ellipse(
+            (cx + dx * r - rr * r, cy - dy * r - rr * r, cx + dx * r + rr * r, cy - dy * r + rr * r),
+            fill=DUST_RGB,
+        )
+
+    # Trace of the cart's centre so far.
+    times = trajectory.times
+    t = float(np.clip(time_s, 0.0, times[-1]))
+    state = state_at(trajectory, t)
+    past = trajectory.states[times < t]
+    path = [layout.point(float(p[0]), float(p[2]) + CART_HEIGHT / 2.0) for p in past]
+    path.append(layout.point(float(state[0]), float(state[2]) + CART_HEIGHT / 2.0))
+    if len(path) >= 2:
+        draw.line(path, fill=TRACE_RGB, width=max(2, round(3 * s)), joint="curve")
+
+    x, theta, y = float(state[0]), float(state[1]), float(state[2])
+    wheel_base = max(y, 0.0)
+
+    # Shadow on the floor while airborne.
+    if y > 1.0:
+        spread = max(0.3, 1.0 - y / 300.0)
+        half = CART_WIDTH / 2.0 * spread
+        sx0, sy0 = layout.point(x - half, 0.0)
+        sx1, _ = layout.point(x + half, 0.0)
+        thick = max(2.0, layout.length(6.0 * spread))
+        draw.ellipse((sx0, sy0 - thick, sx1, sy0 + thick), fill=SHADOW_RGB)
+
+    # Body.
+    bx0, by0 = layout.point(x - CART_WIDTH / 2.0, y + CART_HEIGHT)
+    bx1, by1 = layout.point(x + CART_WIDTH / 2.0, y + BODY_CLEARANCE)
+    edge = max(2, round(2.5 * s))
+    draw.rounded_rectangle((bx0, by0, bx1, by1), radius=layout.length(18.0), fill=CART_EDGE_RGB)
+    draw.rounded_rectangle(
+        (bx0 + edge, by0 + edge, bx1 - edge, by1 - edge),
+        radius=max(1.0, layout.length(18.0) - edge),
+        fill=CART_RGB,
+    )
+    _, stripe_top = layout.point(0.0, y + 58.0)
+    _, stripe_bottom = layout.point(0.0, y + 48.0)
+    draw.rectangle((bx0 + edge, stripe_top, bx1 - edge, stripe_bottom), fill=STRIPE_RGB)
+
+    # Wheels in front of the body.
+    wr = layout.length(WHEEL_RADIUS)
+    for side in (-1.0, 1.0):
+        wx, wy = layout.point(x + side * WHEEL_OFFSET, wheel_base + WHEEL_RADIUS)
+        draw.ellipse((wx - wr, wy - wr, wx + wr, wy + wr), fill=WHEEL_RGB)
+        hub = wr * 0.38
+        draw.ellipse((wx - hub, wy - hub, wx + hub, wy + hub), fill=HUB_RGB)
+
+    # Telescoping arm: a thick sleeve from the pivot, a thinner rod out to the tip, a nozzle.
+    pivot = layout.point(x, y + ARM_PIVOT_HEIGHT)
+    tip_x, tip_y = tip_position(x, theta, y)
+    tip = layout.point(tip_x, tip_y)
+    extension = math.hypot(tip_x - x, tip_y - (y + ARM_PIVOT_HEIGHT))
+    sleeve = min(SLEEVE_LENGTH, extension)
+    sleeve_end = layout.point(x + sleeve * math.cos(theta), y + ARM_PIVOT_HEIGHT - sleeve * math.sin(theta))
+    draw.line((pivot, tip), fill=ARM_INNER_RGB, width=max(2, round(7 * s)))
+    draw.line((pivot, sleeve_end), fill=ARM_RGB, width=max(3, round(13 * s)))
+    nozzle = max(2.0, layout.length(7.0))
+    draw.ellipse((tip[0] - nozzle, tip[1] - nozzle, tip[0] + nozzle, tip[1] + nozzle), fill=ARM_RGB)
+    joint = max(2.0, layout.length(9.0))
+    draw.ellipse((pivot[0] - joint, pivot[1] - joint, pivot[0] + joint, pivot[1] + joint), fill=JOINT_RGB)
+
+    # Caption band.
+    draw.rectangle((0, 0, layout.width, layout.band), fill=BAND_RGB)
+    font = _font(max(8, round(layout.band * 0.55)))
+    pad = layout.band * 0.35
+    label = f"t = {t:5.2f} s"
+    label_width = draw.textlength(label, font=font)
+    draw.text(
+        (layout.width - pad - label_width, layout.band / 2), label, fill=BAND_TEXT_RGB, font=font, anchor="lm"
+    )
+    if caption:
+        room = layout.width - 3 * pad - label_width
+        text, kept = caption, caption
+        while kept and draw.textlength(text, font=font) > room:
+            kept = kept[:-1]
+            text = kept + "…"
+        draw.text((pad, layout.band / 2), text, fill=BAND_TEXT_RGB, font=font, anchor="lm")
+
+    return image.reduce(SUPERSAMPLE) if SUPERSAMPLE > 1 else image
+
+
+def draw_frame(
+    trajectory: Trajectory, time_s: float, *, caption: str | None = None, size: tuple[int, int] = DEFAULT_SIZE
+) -> Image.Image:
+    """One RGB frame of ``trajectory`` at ``time_s`` seconds (clamped to [0, duration])."""
+    if not math.isfinite(time_s):
+        raise InvalidInputError(f"time must be a finite number of seconds, got {time_s!r}")
+    return _draw_scene(trajectory, float(time_s), caption, _check_size(size))
+
+
+def frame_times(trajectory: Trajectory, fps: float) -> FloatArray:
+    """Times of the animation frames: every 1/fps s from 0, then the final time."""
+    if not (math.isfinite(fps) and 0.0 < fps <= 100.0):
+        raise InvalidInputError(f"fps must lie in (0, 100], got {fps!r}")
+    duration = trajectory.duration_s
+    count = math.ceil(duration * fps - 1e-9)
+    return np.append(np.arange(count) / fps, duration)
+
+
+def frames(
+    trajectory: Trajectory,
+    fps: float = 20.0,
+    size: tuple[int, int] = DEFAULT_SIZE,
+    *,
+    caption: str | None = None,
+) -> list[Image.Image]:
+    """Frames at ``fps`` in real time (see ``frame_times``)."""
+    size = _check_size(size)
+    return [_draw_scene(trajectory, float(t), caption, size) for t in frame_times(trajectory, fps)]
+
+
+def _shared_palette(images: list[Image.Image], samples: int = 8) -> Image.Image:
+    """One adaptive palette for all frames (built from up to ``samples`` of them): colours do not flicker."""
+    picks = sorted({round(i) for i in np.linspace(0, len(images) - 1, min(samples, len(images)))})
+    width, height = images[0].size
+    montage = Image.new("RGB", (width, height * len(picks)))
+    for row, index in enumerate(picks):
+        montage.paste(images[index], (0, row * height))
+    return montage.quantize(colors=255, method=Image.Quantize.MEDIANCUT)
+
+
+def write_gif(
+    trajectory: Trajectory,
+    path: str | Path,
+    *,
+    fps: float = 20.0,
+    caption: str | None = None,
+    size: tuple[int, int] = DEFAULT_SIZE,
+    hold_s: float = 1.0,
+) -> Path:
+    """An animated, looping GIF in real time; the last frame is held ``hold_s`` seconds."""
+    images = frames(trajectory, fps, size, caption=caption)
+    frame_ms = max(10, round(1000.0 / fps))
+    durations = [frame_ms] * len(images)
+    durations[-1] = max(frame_ms, round(1000.0 * hold_s))
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    palette = _shared_palette(images)
+    indexed = [image.quantize(palette=palette, dither=Image.Dither.NONE) for image in images]
+    indexed[0].save(
+        target, save_all=True, append_images=indexed[1:], duration=durations, loop=0, optimize=False
+    )
+    return target
+
+
+def write_strip(
+    trajectory: Trajectory,
+    path: str | Path,
+    *,
+    frames: int = 6,
+    caption: str | None = None,
+    size: tuple[int, int] = DEFAULT_SIZE,
+) -> Path:
+    """A PNG of ``frames`` frames evenly spaced in time, stacked top to bottom, each labelled with its
+    time, under a header with ``caption``."""
+    count = int(frames)
+    if count < 1:
+        raise InvalidInputError(f"a strip needs at least 1 frame, got {frames}")
+    size = _check_size(size)
+    times = np.linspace(0.0, trajectory.duration_s, count) if count > 1 else np.array([0.0])
+    images = [_draw_scene(trajectory, float(t), None, size) for t in times]
+    width, height = size
+    gap = 4
+    header = max(18, round(height * 0.14)) if caption else 0
+    strip = Image.new("RGB", (width, header + count * height + (count - 1) * gap), (255, 255, 255))
+    if caption:
+        draw = ImageDraw.Draw(strip)
+        draw.rectangle((0, 0, width, header), fill=BACKGROUND_RGB)
+        draw.text(
+            (8, header / 2), caption, fill=BAND_RGB, font=_font(max(8, round(header * 0.55))), anchor="lm"
+        )
+    for index, image in enumerate(images):
+        strip.paste(image, (0, header + index * (height + gap)))
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    strip.save(target, format="PNG")
+    return target
