@@ -39,6 +39,7 @@ from lexicon.sentence import (
     meta_path_for,
     minilm_dir,
     pool_hidden,
+    torch_threads,
 )
 from vadcli.errors import InvalidInputError, InvalidOptionError, OutputError, PreconditionError
 
@@ -157,9 +158,9 @@ class TrainOptions:
     """Dropout before the head (the encoder's own dropout stays on in the adapted layers)."""
     grad_clip: float = 1.0
     seed: int = 0
-    threads: int | None = None
-    """torch threads during training (None: torch's default). Results are exactly reproducible for a
-    given thread count and machine."""
+    threads: int | None = 1
+    """torch threads during training (None: torch's default). One thread is reproducible across runs
+    and, on a busy shared machine, several times faster than two (measured 0.7 s against 4 s a step)."""
     train_limit: int | None = None
     """Use only the first N train sentences (smoke tests)."""
     max_steps: int | None = None
@@ -607,7 +608,8 @@ def train_sentence_model(
     model = build_sentence_model(out_path)
     metrics: dict[str, Any] = {}
     for split, rows in (("dev", dev_rows), ("test", test_rows)):
-        pred = model.predict_z([data.texts[i] for i in rows])
+        with torch_threads(options.threads):
+            pred = model.predict_z([data.texts[i] for i in rows])
         metrics[split] = regression_metrics(pred, gold_z[rows], std)
     metrics["test_training_path"] = cached_test["pearson_r"]
     meta["metrics"] = metrics
@@ -649,7 +651,7 @@ def _write_meta(path: Path, meta: dict[str, Any]) -> None:
 
 # -- evaluation -------------------------------------------------------------------------------------
 def evaluate_sentence_model(
-    emobank_csv: Path, split: str = "test", artefact: Path | None = None
+    emobank_csv: Path, split: str = "test", artefact: Path | None = None, threads: int | None = 1
 ) -> dict[str, Any]:
     """Score the shipped (or given) artefact on an EmoBank split: Pearson r per dimension and MSE."""
     from lexicon.sentence import ARTEFACT_PATH, load_sentence_model
@@ -660,7 +662,8 @@ def evaluate_sentence_model(
     gold_z = (data.targets[rows] - mean) / std
     model = load_sentence_model(artefact)
     started = time.perf_counter()
-    pred = model.predict_z([data.texts[i] for i in rows])
+    with torch_threads(threads):
+        pred = model.predict_z([data.texts[i] for i in rows])
     result = regression_metrics(pred, gold_z, std)
     result.update(
         {
@@ -689,6 +692,7 @@ def encode_frozen(
     pool_layers: Sequence[int] = (6,),
     max_tokens: int = 128,
     report: ProgressCallback | None = None,
+    threads: int | None = 1,
 ) -> FloatArray:
     """Mean-pooled hidden states of the plain (not fine-tuned) encoder: (n, 384 * len(pool_layers))."""
     import torch
@@ -698,7 +702,7 @@ def encode_frozen(
     ids = _tokenize(tokenizer, texts, max_tokens)
     out = np.zeros((len(ids), 384 * len(pool_layers)))
     batches = _batches_by_length([len(x) for x in ids], 64)
-    with torch.inference_mode():
+    with torch_threads(threads), torch.inference_mode():
         for count, chunk in enumerate(batches, start=1):
             batch = tokenizer.pad({"input_ids": [ids[i] for i in chunk]}, return_tensors="pt")
             result = encoder(

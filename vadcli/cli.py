@@ -447,7 +447,7 @@ def main(argv: Sequence[str] | None = None) -> None:
 
     with _errors():
         try:
-            app(args=list(argv) if argv is not None else None, standalone_mode=False)
+            code = app(args=list(argv) if argv is not None else None, standalone_mode=False)
         except click.exceptions.Abort:
             raise KeyboardInterrupt from None
         except click.exceptions.ClickException as error:
@@ -455,3 +455,5 @@ def main(argv: Sequence[str] | None = None) -> None:
             raise SystemExit(error.exit_code) from None
         except click.exceptions.Exit as error:
             raise SystemExit(error.exit_code) from None
+        if isinstance(code, int) and code != 0:
+            raise SystemExit(code)

@@ -64,7 +64,9 @@ def train(
     layers: str = typer.Option("0,1,2,3,4,5", "--layers", help="Encoder layers that get LoRA adapters."),
     pooling: str = typer.Option("mean", "--pooling", help="mean or cls."),
     seed: int = typer.Option(0, "--seed"),
-    threads: int | None = typer.Option(None, "--threads", min=1, help="torch threads (default: torch's)."),
+    threads: int = typer.Option(
+        1, "--threads", min=1, help="torch threads (1: reproducible, fastest when busy)."
+    ),
     force: bool = typer.Option(False, "--force", help="Overwrite an existing artefact."),
     as_json: bool = typer.Option(False, "--json", help="Print the artefact's metadata as JSON."),
 ) -> None:

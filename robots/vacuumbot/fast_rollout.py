@@ -142,6 +142,25 @@ def _backward(
     return grad_controls, grad_dt
 
 
+class Probe:
+    """A second cotangent to pull back in the same backward pass (the optimiser's constraint gradient).
+
+    Set ``final_cotangent`` (B, 6) before ``backward()``; afterwards ``controls_gradient`` (B, T, 3)
+    holds d(final_cotangent . s_T)/d(controls). Stacking it with the loss's cotangent costs little more
+    than one pass, since the adjoint's numpy ops are vectorised over the batch.
+    """
+
+    def __init__(self) -> None:
+        self.final_cotangent: np.ndarray | None = None
+        self.controls_gradient: np.ndarray | None = None
+        self.dt_gradient: np.ndarray | None = None
+
+
+def _stack(tape: dict[str, np.ndarray], copies: int) -> dict[str, np.ndarray]:
+    """The tape for a batch repeated ``copies`` times (batch is axis 1 of per-step arrays)."""
+    return {name: np.concatenate([value] * copies, axis=1) for name, value in tape.items()}
+
+
 class _Rollout(torch.autograd.Function):
     @staticmethod
     def forward(  # type: ignore[override]
@@ -151,19 +170,38 @@ class _Rollout(torch.autograd.Function):
         dt: torch.Tensor,
         active: torch.Tensor,
         parameters: VacuumBotParameters,
+        probe: Probe | None,
     ) -> torch.Tensor:
         c = controls.detach().numpy()
         d = dt.detach().numpy()
         act = active.numpy()
         states, tape = _forward(initial.detach().numpy(), c, d, act, parameters)
-        ctx.saved = (states, c, d, act, tape, parameters)
+        ctx.saved = (states, c, d, act, tape, parameters, probe)
         return torch.from_numpy(states)
 
     @staticmethod
     def backward(ctx: Any, grad_output: torch.Tensor) -> tuple[Any, ...]:  # type: ignore[override]
-        states, c, d, act, tape, parameters = ctx.saved
-        grad_controls, grad_dt = _backward(grad_output.numpy(), states, c, d, act, tape, parameters)
-        return None, torch.from_numpy(grad_controls), torch.from_numpy(grad_dt), None, None
+        states, c, d, act, tape, parameters, probe = ctx.saved
+        grad = grad_output.numpy()
+        if probe is None or probe.final_cotangent is None:
+            grad_controls, grad_dt = _backward(grad, states, c, d, act, tape, parameters)
+        else:
+            extra = np.zeros_like(grad)
+            extra[:, -1] = probe.final_cotangent
+            stacked_controls, stacked_dt = _backward(
+                np.concatenate([grad, extra]),
+                np.concatenate([states, states]),
+                np.concatenate([c, c]),
+                np.concatenate([d, d]),
+                np.concatenate([act, act]),
+                _stack(tape, 2),
+                parameters,
+            )
+            size = grad.shape[0]
+            grad_controls, grad_dt = stacked_controls[:size], stacked_dt[:size]
+            probe.controls_gradient = stacked_controls[size:]
+            probe.dt_gradient = stacked_dt[size:]
+        return None, torch.from_numpy(grad_controls), torch.from_numpy(grad_dt), None, None, None
 
 
 def fast_rollout(
@@ -172,7 +210,8 @@ def fast_rollout(
     dt: torch.Tensor,
     active: torch.Tensor,
     parameters: VacuumBotParameters,
+    probe: Probe | None = None,
 ) -> torch.Tensor:
     """Same contract as ``VacuumBot.rollout``; differentiable w.r.t. controls and dt (not the start)."""
-    result: torch.Tensor = _Rollout.apply(initial, controls, dt, active, parameters)
+    result: torch.Tensor = _Rollout.apply(initial, controls, dt, active, parameters, probe)
     return result

@@ -47,6 +47,8 @@ from vadcli.types import VAD, FloatArray, SolveRecord, Task, Trajectory
 DEFAULT_ALPHA = 1e5
 """The release's style coefficient (style cost ``mean_d (f - e)^2`` is at most 4)."""
 
+Lifting = Literal["activations", "pool", "none"]
+
 _STATUS = {
     "Solve_Succeeded": "converged",
     "Solved_To_Acceptable_Level": "acceptable",
@@ -95,12 +97,16 @@ class CollocationOptions:
     """IPOPT output (0 = silent) (built)."""
     hessian: Literal["exact", "limited-memory"] = "exact"
     """Hessian of the style stage (built); the base stage always uses the exact Hessian."""
-    lift_pooling: bool = True
-    """Make the pooled vector a variable so the exact Hessian stays sparse (built)."""
+    lifting: Lifting = "activations"
+    """Which network quantities become NLP variables so the exact Hessian stays sparse (built)."""
     warm_start_mu: float = 1e-4
     """IPOPT ``mu_init`` for the warm-started style stage (built)."""
     linear_solver: str = "mumps"
     """(built)"""
+    ipopt_style: tuple[tuple[str, Any], ...] = ()
+    """Extra IPOPT options for the style stage, e.g. (("mu_strategy", "adaptive"),) (built)."""
+    ipopt_base: tuple[tuple[str, Any], ...] = ()
+    """Extra IPOPT options for the base stage (built)."""
 
     def __post_init__(self) -> None:
         if self.max_iter_base < 0 or self.max_iter_style < 0:
@@ -114,9 +120,11 @@ class CollocationOptions:
             self.constraint_tolerance,
             self.print_level,
             self.hessian,
-            self.lift_pooling,
+            self.lifting,
             self.warm_start_mu,
             self.linear_solver,
+            self.ipopt_style,
+            self.ipopt_base,
         )
 
 
@@ -143,7 +151,83 @@ def _ipopt_options(options: CollocationOptions, stage: Literal["base", "style"])
                 "ipopt.hessian_approximation": options.hessian,
             }
         )
+    extra = options.ipopt_style if stage == "style" else options.ipopt_base
+    opts.update({f"ipopt.{name}": value for name, value in extra})
     return opts
+
+
+def _network_terms(
+    lifting: Lifting, architecture: Architecture, features: ca.SX, weights: ca.SX, target: ca.SX
+) -> tuple[ca.SX, ca.SX, list[ca.SX], ca.SX]:
+    """(lifted variables, shift parameters, extra equality blocks, style cost) for the network.
+
+    "activations": variables a (H1 x K) = W_w x_n + b_w, m = mean_n elu(a_n), q = sum_n exp(elu(a_n) -
+    c) with c a parameter (the warm start's max), pooled = [m, c + log q]; every nonlinearity then
+    touches one variable or one waypoint, so the Hessian is (block-)diagonal except for the head.
+    "pool": only m and q are variables. "none": the plain composition (dense Hessian over all knots).
+    """
+    steps = features.shape[0]
+    width = architecture.waypoint_hidden
+    w = casadi_net.unflatten_weights(architecture, weights)
+    if lifting == "none":
+        style = casadi_net.style_cost_expression(architecture, features, weights, target)
+        return ca.SX.sym("lifted", 0), ca.SX.sym("shift", 0), [], style
+    shift = ca.SX.sym("shift", width)
+    mean = ca.SX.sym("mean", width)
+    sum_exp = ca.SX.sym("sum_exp", width)
+    extra = []
+    if lifting == "activations":
+        activation = ca.SX.sym("activation", width, steps)
+        linear = ca.mtimes(w["waypoint.weight"], features.T) + ca.repmat(w["waypoint.bias"], 1, steps)
+        extra.append(ca.vec(activation - linear))
+        hidden = casadi_net.elu(activation)
+        lifted = ca.vertcat(ca.vec(activation), mean, sum_exp)
+    else:
+        hidden = casadi_net.waypoint_hidden(architecture, features, w)
+        lifted = ca.vertcat(mean, sum_exp)
+    extra.append(mean - ca.sum2(hidden) / steps)
+    extra.append(sum_exp - ca.sum2(ca.exp(hidden - ca.repmat(shift, 1, steps))))
+    pooled = ca.vertcat(mean, shift + ca.log(sum_exp))
+    style = casadi_net.cost_from_output(architecture, casadi_net.output_from_pool(architecture, pooled, w), target)
+    return lifted, shift, extra, style
+
+
+def _blockwise_derivatives(
+    decision: ca.SX, parameters: ca.SX, objective: ca.SX, blocks_eq: list[ca.SX], blocks_le: list[ca.SX]
+) -> dict[str, ca.Function]:
+    """Constraint Jacobian and Lagrangian Hessian assembled block by block.
+
+    CasADi colours the whole Jacobian at once; the pooling rows are dense over every knot and the
+    final time's column is dense over every row, which makes that colouring take ~10 s. Per block it
+    is well under a second (the dense rows go by reverse mode).
+    """
+    g = ca.vertcat(*blocks_eq, *blocks_le)
+    jacobian = ca.vertcat(*[ca.jacobian(block, decision) for block in [*blocks_eq, *blocks_le]])
+    lam_f = ca.SX.sym("lam_f")
+    lam_g = ca.SX.sym("lam_g", g.numel())
+    blocks = [*blocks_eq, *blocks_le]
+    offsets = np.cumsum([0, *(int(b.numel()) for b in blocks)])
+    base_terms = lam_f * objective
+    hessian = None
+    for block, lo, hi in zip(blocks, offsets[:-1], offsets[1:], strict=True):
+        term = ca.dot(lam_g[int(lo) : int(hi)], block)
+        if int(hi) - int(lo) < 100:
+            part = ca.hessian(term, decision)[0]
+            hessian = part if hessian is None else hessian + part
+        else:
+            base_terms = base_terms + term
+    full = ca.hessian(base_terms, decision)[0]
+    hessian = full if hessian is None else full + hessian
+    return {
+        "jac_g": ca.Function("nlp_jac_g", [decision, parameters], [g, jacobian], ["x", "p"], ["g", "jac_g_x"]),
+        "hess_lag": ca.Function(
+            "nlp_hess_l",
+            [decision, parameters, lam_f, lam_g],
+            [ca.triu(hessian)],
+            ["x", "p", "lam_f", "lam_g"],
+            ["triu_hess_gamma_x_x"],
+        ),
+    }
 
 
 class CollocationProblem:
@@ -177,32 +261,28 @@ class CollocationProblem:
         inequalities = robot.casadi_inequalities(knots, task_vector)
         blocks_le = [ca.vec(v) for v in inequalities.values()]
         objective = robot.casadi_base_cost(duration, knots, controls, task_vector)
-        lifted = ca.SX.sym("pool", 0)
+        lifted = ca.SX.sym("lifted", 0)
+        shift = ca.SX.sym("shift", 0)
+        self.lifting = options.lifting if architecture is not None else "none"
         if architecture is not None:
             features = robot.casadi_features(states, dt)
-            w = casadi_net.unflatten_weights(architecture, weights)
-            if options.lift_pooling:
-                hidden = casadi_net.waypoint_hidden(architecture, features, w)
-                width = architecture.waypoint_hidden
-                lifted = ca.SX.sym("pool", 2 * width)
-                mean, log_sum = lifted[:width], lifted[width:]
-                blocks_eq.append(mean - ca.sum2(hidden) / steps)
-                blocks_eq.append(ca.sum2(ca.exp(hidden - ca.repmat(log_sum, 1, steps))) - 1.0)
-                output = casadi_net.output_from_pool(architecture, lifted, w)
-                style = casadi_net.cost_from_output(architecture, output, target)
-            else:
-                style = casadi_net.style_cost_expression(architecture, features, weights, target)
+            lifted, shift, extra, style = _network_terms(self.lifting, architecture, features, weights, target)
+            blocks_eq += extra
             objective = objective + alpha * style
 
         self.n_equalities = int(sum(b.numel() for b in blocks_eq))
         g = ca.vertcat(*blocks_eq, *blocks_le)
         self.n_constraints = int(g.numel())
         decision = ca.vertcat(duration, ca.vec(states), ca.vec(controls), lifted)
-        parameters = ca.vertcat(task_vector, alpha, target, weights)
+        parameters = ca.vertcat(task_vector, alpha, target, weights, shift)
         self.n_decision = int(decision.numel())
         self.n_lifted = int(lifted.numel())
+        self.n_dynamics = 12 * steps
         nlp = {"x": decision, "p": parameters, "f": objective, "g": g}
-        self.solver = ca.nlpsol(f"cassie_{stage}_{steps}", "ipopt", nlp, _ipopt_options(options, stage))
+        solver_options = _ipopt_options(options, stage)
+        if len(blocks_eq) > 1:
+            solver_options.update(_blockwise_derivatives(decision, parameters, objective, blocks_eq, blocks_le))
+        self.solver = ca.nlpsol(f"cassie_{stage}_{steps}", "ipopt", nlp, solver_options)
         self.lbg = np.concatenate(
             [np.zeros(self.n_equalities), np.full(self.n_constraints - self.n_equalities, -np.inf)]
         )
@@ -210,18 +290,31 @@ class CollocationProblem:
         self.functions = ca.Function(
             "nlp", [decision, parameters], [objective, g, ca.gradient(objective, decision)]
         )
-        self.pool_function: ca.Function | None = None
-        self.style_function: ca.Function | None = None
+        self.activation_function: ca.Function | None = None
         if architecture is not None:
             features_in = ca.SX.sym("features", steps, architecture.feature_dim)
-            hidden_in = casadi_net.waypoint_hidden(
-                architecture, features_in, casadi_net.unflatten_weights(architecture, weights)
-            )
-            self.pool_function = ca.Function("pool", [features_in, weights], [casadi_net.pool(hidden_in)])
-            self.style_function = casadi_net.casadi_style_function(architecture, steps)
+            w = casadi_net.unflatten_weights(architecture, weights)
+            activation = ca.mtimes(w["waypoint.weight"], features_in.T) + ca.repmat(w["waypoint.bias"], 1, steps)
+            self.activation_function = ca.Function("activation", [features_in, weights], [activation])
         self.build_time_s = time.perf_counter() - start
 
     # ------------------------------------------------------------------------------- packing
+    def lifted_start(self, features: FloatArray, weights: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """(lifted variables, shift parameter) consistent with a trajectory's features.
+
+        shift = max_n h_n per hidden unit, so the lifted sums of exp(h - shift) lie in [1, K].
+        """
+        if self.lifting == "none":
+            return np.zeros(0), np.zeros(0)
+        assert self.activation_function is not None
+        activation = np.asarray(self.activation_function(features, weights))
+        hidden = np.where(activation > 0, activation, np.expm1(np.minimum(activation, 0.0)))
+        shift = hidden.max(axis=1)
+        pooled = [hidden.mean(axis=1), np.exp(hidden - shift[:, None]).sum(axis=1)]
+        if self.lifting == "activations":
+            pooled.insert(0, activation.T.reshape(-1))
+        return np.concatenate(pooled), shift
+
     def pack(self, trajectory: Trajectory, pooled: FloatArray | None = None) -> FloatArray:
         parts = [
             [trajectory.duration_s],
@@ -247,7 +340,9 @@ class CollocationProblem:
         low = np.concatenate([[t_min], np.tile(STATE_LOW, steps), np.full(6 * steps, -CONTROL_BOUND)])
         high = np.concatenate([[t_max], np.tile(STATE_HIGH, steps), np.full(6 * steps, CONTROL_BOUND)])
         if self.n_lifted:
-            low = np.concatenate([low, np.full(self.n_lifted, -np.inf)])
+            assert self.architecture is not None
+            width = self.architecture.waypoint_hidden
+            low = np.concatenate([low, np.full(self.n_lifted - width, -np.inf), np.full(width, 1e-8)])
             high = np.concatenate([high, np.full(self.n_lifted, np.inf)])
         return low, high
 
@@ -345,9 +440,9 @@ def _solve(
         lam_x[: warm.lam_x.size] = warm.lam_x
         lam_g = np.zeros(problem.n_constraints)
         # The style NLP inserts the pooling equalities after the dynamics equalities.
-        base_eq = problem.n_equalities - problem.n_lifted if problem.n_lifted else problem.n_equalities
-        lam_g[:base_eq] = warm.lam_g[:base_eq]
-        lam_g[problem.n_equalities :] = warm.lam_g[base_eq:]
+        dynamics = problem.n_dynamics
+        lam_g[:dynamics] = warm.lam_g[:dynamics]
+        lam_g[problem.n_equalities :] = warm.lam_g[dynamics:]
         arguments["lam_x0"] = lam_x
         arguments["lam_g0"] = lam_g
     start_time = time.perf_counter()
@@ -370,7 +465,6 @@ def _solve(
     ipopt_success = bool(stats.get("success", False)) and note is None
     style_cost = float("nan")
     if style is not None:
-        assert problem.style_function is not None or True
         style_cost = evaluate_style_cost(robot, trajectory, style, weights, target)
     record = SolveRecord(
         status=status,
@@ -462,10 +556,9 @@ def plan_cassie(
             final, record = base.trajectory, base_record
         else:
             problem = cache.get(robot, steps, style.architecture, options, "style")
-            assert problem.pool_function is not None
-            pooled = np.asarray(problem.pool_function(robot.features(base.trajectory), weights)).reshape(-1)
-            x0 = problem.pack(base.trajectory, pooled if problem.n_lifted else None)
-            parameters = np.concatenate([task_vector, [alpha], target, weights])
+            lifted, shift = problem.lifted_start(robot.features(base.trajectory), weights)
+            x0 = problem.pack(base.trajectory, lifted)
+            parameters = np.concatenate([task_vector, [alpha], target, weights, shift])
             solved = _solve(robot, problem, task, x0, parameters, base, style, weights, target)
             final, record = solved.trajectory, solved.record
             meta["alpha"] = alpha

@@ -19,6 +19,7 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
@@ -110,7 +111,11 @@ class _Batch:
     """
 
     def __init__(
-        self, robot: TorchRobot, tasks: Sequence[Task], rollout: Callable[..., torch.Tensor]
+        self,
+        robot: TorchRobot,
+        tasks: Sequence[Task],
+        rollout: Callable[..., torch.Tensor],
+        probe_factory: Callable[[], Any] | None = None,
     ) -> None:
         self.robot = robot
         self.tasks = list(tasks)
@@ -133,6 +138,7 @@ class _Batch:
         self.exponents = torch.as_tensor(robot.control_time_exponents, dtype=torch.float64)
         self.projection_weights = torch.as_tensor(robot.success_projection_weights, dtype=torch.float64)
         self.rollout = rollout
+        self.probe_factory = probe_factory
 
     def dt(self, logit: torch.Tensor) -> torch.Tensor:
         return torch.exp(self.log_low + torch.sigmoid(logit) * (self.log_high - self.log_low))
@@ -145,9 +151,31 @@ class _Batch:
         limit = 1.0 / self.scale(dt)
         variables.copy_(torch.maximum(torch.minimum(variables, limit), -limit) * self.active[..., None])
 
-    def states(self, variables: torch.Tensor, dt: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        controls = variables * self.scale(dt)
-        return controls, self.rollout(self.initial, controls, dt, self.active)
+    def make_probe(self) -> Any:
+        return self.probe_factory() if self.probe_factory is not None else None
+
+    def run(self, controls: torch.Tensor, dt: torch.Tensor, probe: Any) -> torch.Tensor:
+        if probe is not None:
+            return self.rollout(self.initial, controls, dt, self.active, probe)
+        return self.rollout(self.initial, controls, dt, self.active)
+
+    def constraint_gradient(
+        self, states: torch.Tensor, g: torch.Tensor, controls: torch.Tensor, dt: torch.Tensor, probe: Any,
+        loss: torch.Tensor,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """dg/d(controls), dg/d(dt). With a probe, only dg/ds_T is computed now (the rest comes in the
+        loss's backward pass); without, a second autograd pass through the rollout."""
+        if probe is not None:
+            final = states[:, -1].detach().requires_grad_(True)
+            value = self.robot.torch_success_error(final, self.task_tensor)
+            (cotangent,) = torch.autograd.grad(value.sum(), final)
+            probe.final_cotangent = cotangent.numpy()
+            return torch.zeros_like(controls), torch.zeros_like(dt)
+        grad_controls, grad_dt = torch.autograd.grad(g.sum(), [controls, dt], retain_graph=True, allow_unused=True)
+        return (
+            torch.zeros_like(controls) if grad_controls is None else grad_controls,
+            torch.zeros_like(dt) if grad_dt is None else grad_dt,
+        )
 
 
 def plan(
@@ -172,8 +200,10 @@ def plan(
         return []
     for task in tasks:
         robot.validate_task(task)
-    rollout = rollout or _default_rollout(robot)
-    batch = _Batch(robot, tasks, rollout)
+    probe_factory = None
+    if rollout is None:
+        rollout, probe_factory = _default_rollout(robot)
+    batch = _Batch(robot, tasks, rollout, probe_factory)
     if style_override is not None:
         style, alphas = style_override
     else:
@@ -260,13 +290,20 @@ def plan(
     return trajectories
 
 
-def _default_rollout(robot: TorchRobot) -> Callable[..., torch.Tensor]:
+def _default_rollout(robot: TorchRobot) -> tuple[Callable[..., torch.Tensor], Callable[[], Any] | None]:
+    """The robot's fastest differentiable rollout, and a probe factory when it supports one."""
     if robot.spec.name == "vacuumbot":
-        from robots.vacuumbot.fast_rollout import fast_rollout
+        from robots.vacuumbot.fast_rollout import Probe, fast_rollout
 
         parameters = robot.parameters  # type: ignore[attr-defined]
-        return lambda initial, controls, dt, active: fast_rollout(initial, controls, dt, active, parameters)
-    return robot.rollout
+
+        def rollout(
+            initial: torch.Tensor, controls: torch.Tensor, dt: torch.Tensor, active: torch.Tensor, probe: Any = None
+        ) -> torch.Tensor:
+            return fast_rollout(initial, controls, dt, active, parameters, probe)
+
+        return rollout, Probe
+    return robot.rollout, None
 
 
 def _optimise(
@@ -281,18 +318,17 @@ def _optimise(
 ) -> tuple[torch.Tensor, torch.Tensor, dict[str, np.ndarray]]:
     """Adam on (controls, dt) with a success-constraint projection after every step.
 
-    The projection is a Gauss-Newton step on g (weighted by the robot's projection weights) for every
-    trajectory whose success value is above -margin; it keeps iterates near the feasible set, which
-    a penalty alone does not (one Adam step moves the cart's final position by tens of pixels).
+    The projection is a Gauss-Newton step on the linearisation of g (weighted by the robot's projection
+    weights) for every trajectory whose predicted success value is above -margin. It keeps iterates near
+    the feasible set, which a penalty alone does not (one Adam step moves the cart's final position by
+    tens of pixels). The constraint's gradient comes from the same backward pass as the objective's when
+    the rollout supports a probe (VacuumBot's adjoint), else from a second autograd pass.
     """
     size = controls.shape[0]
     variables = (controls / batch.scale(batch.dt(logit))).clone().requires_grad_(True)
     ell = logit.clone().requires_grad_(True)
     optimiser = torch.optim.Adam(
-        [
-            {"params": [variables], "lr": options.learning_rate},
-            {"params": [ell], "lr": options.dt_learning_rate},
-        ]
+        [{"params": [variables], "lr": options.learning_rate}, {"params": [ell], "lr": options.dt_learning_rate}]
     )
     best = torch.full((size,), math.inf, dtype=torch.float64)
     best_g = torch.full((size,), math.inf, dtype=torch.float64)
@@ -303,9 +339,11 @@ def _optimise(
     used = torch.zeros(size, dtype=torch.int64)
     running = torch.ones(size, dtype=torch.bool)
     converged = torch.zeros(size, dtype=torch.bool)
+    probe = batch.make_probe()
     for iteration in range(iterations + 1):
         dt = batch.dt(ell)
-        applied, states = batch.states(variables, dt)
+        applied = variables * batch.scale(dt)
+        states = batch.run(applied, dt, probe)
         g = batch.robot.torch_success_error(states[:, -1], batch.task_tensor)
         objective = batch.robot.torch_base_cost(applied, batch.active)
         if style is not None:
@@ -333,12 +371,33 @@ def _optimise(
                 break
         penalty = options.penalty * torch.relu(g + options.success_margin)
         loss = ((objective + penalty) * running).sum()
+        grad_g_controls, grad_g_dt = batch.constraint_gradient(states, g, applied, dt, probe, loss)
+        before_controls, before_dt = applied.detach(), dt.detach()
+        g_before = g.detach()
         optimiser.zero_grad()
         loss.backward()
+        if probe is not None:
+            assert probe.controls_gradient is not None and probe.dt_gradient is not None
+            grad_g_controls = torch.from_numpy(probe.controls_gradient)
+            grad_g_dt = torch.from_numpy(probe.dt_gradient)
         optimiser.step()
         with torch.no_grad():
-            batch.clamp_(variables, batch.dt(ell))
-        _project(batch, variables, ell.detach(), running, options)
+            new_dt = batch.dt(ell)
+            batch.clamp_(variables, new_dt)
+            new_controls = variables * batch.scale(new_dt)
+            predicted = (
+                g_before
+                + (grad_g_controls * (new_controls - before_controls)).sum((1, 2))
+                + grad_g_dt * (new_dt - before_dt)
+            )
+            needs = running & (predicted > -options.success_margin)
+            if bool(needs.any()):
+                direction = grad_g_controls * batch.projection_weights
+                curvature = (grad_g_controls * direction).sum((1, 2)).clamp(min=1e-12)
+                step = torch.where(needs, (predicted + options.success_margin) / curvature, torch.zeros_like(g))
+                new_controls = new_controls - step[:, None, None] * direction
+                variables.copy_(new_controls / batch.scale(new_dt))
+                batch.clamp_(variables, new_dt)
         used += running.to(torch.int64)
         tick(1)
     remaining = iterations - int(used.max()) if iterations else 0
@@ -352,24 +411,3 @@ def _optimise(
         "converged": converged.numpy(),
     }
     return best_controls, best_ell, stats
-
-
-def _project(
-    batch: _Batch, variables: torch.Tensor, logit: torch.Tensor, running: torch.Tensor, options: PlanOptions
-) -> None:
-    dt = batch.dt(logit)
-    for _ in range(options.projection_steps):
-        trial = variables.detach().clone().requires_grad_(True)
-        _, states = batch.states(trial, dt)
-        g = batch.robot.torch_success_error(states[:, -1], batch.task_tensor)
-        needs = running & (g.detach() > -options.success_margin)
-        if not bool(needs.any()):
-            return
-        (g * needs).sum().backward()
-        with torch.no_grad():
-            assert trial.grad is not None
-            weighted = trial.grad * batch.projection_weights
-            curvature = (trial.grad * weighted).sum((1, 2)).clamp(min=1e-12)
-            step = torch.where(needs, (g + options.success_margin) / curvature, torch.zeros_like(g))
-            variables.sub_(step[:, None, None] * weighted)
-            batch.clamp_(variables, dt)

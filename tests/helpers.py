@@ -1,0 +1,57 @@
+"""Small builders shared by tests (real components, fast settings)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from robots.vacuumbot import VacuumBot
+from vadcli.commands import label, query, train
+from vadcli.session.model import Label, Session, StoredTrajectory
+from vadcli.types import VAD, Trajectory
+
+FAST = {"base_iterations": 20, "style_iterations": 40}
+
+
+def straight_trajectory(start: float = 100.0, dust: float = 700.0) -> StoredTrajectory:
+    """The warm-start motion of a task, rolled out exactly (no optimisation)."""
+    import torch
+
+    robot = VacuumBot()
+    task = robot.make_task(start, dust)
+    controls = robot.initial_controls(task)
+    steps = len(controls)
+    states = robot.rollout(
+        torch.tensor(robot.initial_state(task))[None],
+        torch.tensor(controls)[None],
+        torch.tensor([0.2], dtype=torch.float64),
+        torch.ones(1, steps, dtype=torch.bool),
+    )[0].numpy()
+    traj = Trajectory(task=task, states=states, controls=controls, dts=np.full(steps, 0.2), target=VAD(0.1, 0.2, 0.3))
+    return StoredTrajectory(trajectory=traj, features=robot.features(traj), origin="query", round=0, seed=7)
+
+
+def small_session(count: int = 3, labelled: bool = True) -> Session:
+    robot = VacuumBot()
+    items = [straight_trajectory(100.0 + 50 * i, 700.0 + 10 * i) for i in range(count)]
+    session = Session(robot="vacuumbot", robot_spec=robot.spec.as_dict()).with_trajectories(items)
+    if labelled:
+        session = session.with_labels(
+            Label(trajectory=t.uid, vad=robot.perceive(t.trajectory), source="simulated") for t in items
+        )
+    return session.with_history("test", options={"count": count}, seed=0)
+
+
+def teach(rounds: int, batch: int, seed: int = 0, **plan: int) -> tuple[list[Session], Session]:
+    """Run the teaching loop in memory: (label sessions, last model session)."""
+    settings = {**FAST, **plan}
+    sessions: list[Session] = []
+    model = None
+    trained = None
+    for r in range(rounds):
+        options = query.QueryOptions(batch=batch, strategy="active", seed=seed, round=r, **settings)
+        queries = query.run(sessions, options, model=model)
+        sessions.append(label.run_simulated(queries, label.LabelOptions()))
+        trained = train.run(sessions, train.TrainOptions(seed=seed))
+        model = trained.model
+    assert trained is not None
+    return sessions, trained

@@ -1,0 +1,639 @@
+"""The human labeller: label store and queue, the textual app (headless pilot), the plain mode, a real
+process killed with SIGKILL, human evaluation, terminal rendering and MP4 export."""
+
+from __future__ import annotations
+
+import asyncio
+import io
+import math
+import os
+import select
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from robots.vacuumbot import VacuumBot
+from vadcli.errors import Interrupted, OutputError, PreconditionError, UnknownWordError
+from vadcli.labeller.human_eval import (
+    AnswerLog,
+    HumanEvaluator,
+    Question,
+    evaluation_questions,
+    parse_choices,
+    random_order,
+)
+from vadcli.labeller.language import WordLexiconTextToVad
+from vadcli.labeller.store import LabelQueue, LabelStore, make_label
+from vadcli.labeller.terminal_render import (
+    AnimationPreparer,
+    build_animation,
+    drawer_for,
+    image_to_cells,
+)
+from vadcli.session.io import read_session, write_session
+from vadcli.session.model import Label, Session, StoredTrajectory
+from vadcli.types import VAD, Task, Trajectory
+
+ROBOT = VacuumBot()
+HAPPY = VAD(0.9, 0.8, 0.7)
+
+
+def fake_text_to_vad(text: str) -> tuple[VAD, str]:
+    """A deterministic mapping for tests: 'happy ...' phrases are HAPPY, 'sad' is its opposite."""
+    words = text.lower().split()
+    if "happy" in words:
+        return HAPPY, "test-map"
+    if "sad" in words:
+        return VAD(-0.9, -0.8, -0.7), "test-map"
+    raise UnknownWordError(f"{text!r} is not known to the test mapping")
+
+
+def vacuumbot_trajectory(index: int, steps: int = 10) -> Trajectory:
+    """A short (2 s) motion from x = 200 + 60 i to the dust at 800, with jumps and an arm swing."""
+    task = ROBOT.make_task(200.0 + 60.0 * index, 800.0)
+    t = np.linspace(0.0, 1.0, steps + 1)
+    states = np.zeros((steps + 1, 6))
+    states[:, 0] = 200.0 + 60.0 * index + (600.0 - 60.0 * index) * t
+    states[:, 1] = math.pi / 2 - 0.6 * np.sin(t * math.pi * (index + 1))
+    states[:, 2] = np.maximum(0.0, 60.0 * np.sin(t * 2 * math.pi * (index + 1)))
+    return Trajectory(task=task, states=states, controls=np.zeros((steps, 3)), dts=np.full(steps, 0.2))
+
+
+def make_session(count: int, *, labelled: int = 0) -> Session:
+    items = []
+    for index in range(count):
+        trajectory = vacuumbot_trajectory(index)
+        items.append(StoredTrajectory(trajectory=trajectory, features=ROBOT.features(trajectory), round=0))
+    session = Session(robot="vacuumbot", robot_spec=ROBOT.spec.as_dict()).with_trajectories(items)
+    if labelled:
+        session = session.with_labels(
+            Label(trajectory=item.uid, vad=VAD(0.0, 0.0, 0.0)) for item in session.trajectories[:labelled]
+        )
+    return session
+
+
+@pytest.fixture
+def queries(tmp_path: Path) -> Path:
+    path = tmp_path / "queries.h5"
+    write_session(make_session(4), path)
+    return path
+
+
+def close(a: VAD, b: VAD) -> bool:
+    return bool(np.allclose(a.as_array(), b.as_array(), atol=1e-9))
+
+
+# ------------------------------------------------------------------------------------ the store
+def test_store_saves_every_label_and_resumes(queries: Path, tmp_path: Path) -> None:
+    out = tmp_path / "labels.h5"
+    store = LabelStore.open(queries, out, labeller="ann")
+    queue = LabelQueue(store)
+    uids = [item.uid for item in queue.items]
+    assert not out.exists()
+    queue.accept(make_label(uids[0], VAD(0.1, 0.2, 0.3), labeller="ann"))
+    assert [label.trajectory for label in read_session(out).labels] == [uids[0]]
+    queue.accept(make_label(uids[1], VAD(-0.5, 0.0, 1.0), labeller="ann"))
+    assert len(read_session(out).labels) == 2
+    removed = queue.undo()
+    assert removed is not None and removed.trajectory == uids[1] and queue.index == 1
+    assert [label.trajectory for label in read_session(out).labels] == [uids[0]]
+    assert not list(tmp_path.glob(".labels.h5.*")), "no temporary file is left behind"
+
+    again = LabelStore.open(queries, out, labeller="ann")
+    resumed = LabelQueue(again)
+    assert again.resumed == 1 and resumed.index == 1 and resumed.labelled == 1
+    session = read_session(out)
+    assert session.history[-1]["command"] == "label"
+    assert session.history[-1]["options"]["labeller"] == "ann"
+    assert session.history[-1]["parents"][0]["path"] == str(queries)
+
+
+def test_store_keeps_input_labels_and_queues_only_unlabelled(tmp_path: Path) -> None:
+    source = tmp_path / "partly.h5"
+    write_session(make_session(3, labelled=1), source)
+    out = tmp_path / "out.h5"
+    store = LabelStore.open(source, out, labeller="ann")
+    queue = LabelQueue(store)
+    assert queue.total == 2
+    queue.accept(make_label(queue.items[0].uid, VAD(0.5, 0.5, 0.5), labeller="ann"))
+    labels = read_session(out).labels
+    assert len(labels) == 2 and labels[0].source == "simulated" and labels[1].labeller == "ann"
+    assert LabelStore.open(source, out, labeller="ann").resumed == 1
+    assert LabelQueue(LabelStore.open(source, out, labeller="ann", relabel=True)).total == 3
+
+
+def test_store_refuses_other_trajectories_and_the_input(queries: Path, tmp_path: Path) -> None:
+    other = tmp_path / "other.h5"
+    write_session(make_session(2), other)
+    with pytest.raises(OutputError, match="other trajectories"):
+        LabelStore.open(queries, other, labeller="ann")
+    with pytest.raises(OutputError, match="input"):
+        LabelStore.open(queries, queries, labeller="ann")
+    done = tmp_path / "done.h5"
+    write_session(make_session(2, labelled=2), done)
+    with pytest.raises(PreconditionError, match="already labelled"):
+        LabelStore.open(done, tmp_path / "x.h5", labeller="ann")
+
+
+def test_queue_skip_back_and_wrap_to_skipped(queries: Path, tmp_path: Path) -> None:
+    queue = LabelQueue(LabelStore.open(queries, tmp_path / "o.h5", labeller="ann"))
+    uids = [item.uid for item in queue.items]
+    queue.skip()
+    assert queue.index == 1 and queue.upcoming is not None and queue.upcoming.uid == uids[2]
+    queue.accept(make_label(uids[1], VAD(0, 0, 0), labeller="ann"))
+    queue.accept(make_label(uids[2], VAD(0, 0, 0), labeller="ann"))
+    queue.accept(make_label(uids[3], VAD(0, 0, 0), labeller="ann"))
+    assert queue.done and queue.labelled == 3
+    assert queue.back() and queue.current is not None and queue.current.uid == uids[3]
+    queue.accept(make_label(uids[3], VAD(1, 1, 1), labeller="ann"))  # replaces, does not duplicate
+    assert queue.done and len(queue.store.own) == 3
+    assert queue.restart_skipped() and queue.current is not None and queue.current.uid == uids[0]
+
+
+def test_background_saver_flushes(queries: Path, tmp_path: Path) -> None:
+    out = tmp_path / "bg.h5"
+    store = LabelStore.open(queries, out, labeller="ann")
+    store.save_in_background()
+    queue = LabelQueue(store)
+    for item in queue.items[:3]:
+        queue.accept(make_label(item.uid, VAD(0.25, 0.5, 0.75), labeller="ann"))
+    store.close()
+    assert len(read_session(out).labels) == 3 and store.saved_labels == 3 and not store.saving
+
+
+# ------------------------------------------------------------------------------------ the app
+def run_app(queue: LabelQueue, script, size: tuple[int, int] = (100, 34)):  # type: ignore[no-untyped-def]
+    from vadcli.labeller.app import LabellerApp
+
+    app = LabellerApp(queue, robot="vacuumbot", text_to_vad=fake_text_to_vad, input_name="queries.h5")
+
+    async def main() -> None:
+        async with app.run_test(size=size) as pilot:
+            await pilot.pause(0.05)
+            await script(app, pilot)
+
+    asyncio.run(main())
+    return app
+
+
+async def settle(app, pilot) -> None:  # type: ignore[no-untyped-def]
+    await app.workers.wait_for_complete()
+    await pilot.pause(0.05)
+
+
+def test_app_sliders_phrase_undo_quit_then_resume(queries: Path, tmp_path: Path) -> None:
+    pytest.importorskip("textual")
+    out = tmp_path / "labels.h5"
+    store = LabelStore.open(queries, out, labeller="ann", mode="app")
+    store.save_in_background()
+    queue = LabelQueue(store)
+    uids = [item.uid for item in queue.items]
+
+    async def first_run(app, pilot) -> None:  # type: ignore[no-untyped-def]
+        # Query 1 by sliders: V +0.20, A -0.10, D +1.
+        await pilot.press("right", "right", "right", "right", "down", "left", "left", "down", "end", "enter")
+        await settle(app, pilot)
+        # Query 2 by a phrase: the mapped VAD is shown on the sliders before it is accepted.
+        await pilot.press("slash", *"so happy", "enter")
+        await settle(app, pilot)
+        assert close(app.sliders_vad(), HAPPY) and queue.index == 1, "mapped, not accepted yet"
+        assert "test-map" in str(app.query_one("#status").render())
+        await pilot.press("enter")
+        await settle(app, pilot)
+        # Query 3 by sliders, then undo it: it comes back with its values on the sliders.
+        await pilot.press("left", "enter")
+        await settle(app, pilot)
+        assert queue.index == 3
+        await pilot.press("u")
+        await settle(app, pilot)
+        assert queue.index == 2 and close(app.sliders_vad(), VAD(-0.05, 0.0, 0.0))
+        await pilot.press("q")
+
+    app = run_app(queue, first_run)
+    store.close()
+    labels = read_session(out).labels
+    assert [label.trajectory for label in labels] == uids[:2]
+    assert close(labels[0].vad, VAD(0.2, -0.1, 1.0)) and labels[0].source == "human"
+    assert close(labels[1].vad, HAPPY) and labels[1].source == "language"
+    assert labels[1].text == "so happy" and labels[1].text_backend == "test-map"
+    assert all(label.labeller == "ann" for label in labels)
+    assert app.transitions_ms and max(app.transitions_ms[1:]) < 1000.0
+
+    # Run the same thing again: it resumes at query 3.
+    store = LabelStore.open(queries, out, labeller="ann", mode="app")
+    store.save_in_background()
+    queue = LabelQueue(store)
+    assert store.resumed == 2 and queue.index == 2
+
+    async def second_run(app, pilot) -> None:  # type: ignore[no-untyped-def]
+        assert "query 3 of 4" in str(app.query_one("#title").render())
+        assert "resumed" in str(app.query_one("#status").render())
+        # Three numbers typed in the text box are a label as they are.
+        await pilot.press("slash", *"0.3 -0.4 0.5")
+        assert queue.index == 2
+        await pilot.press("enter")
+        await settle(app, pilot)
+        await pilot.press("home", "enter")  # query 4: V = -1
+        await settle(app, pilot)
+        assert queue.done
+        assert "All 4 queries are labelled" in " ".join(app.view.message)
+        await pilot.press("q")
+
+    run_app(queue, second_run)
+    store.close()
+    labels = read_session(out).labels
+    assert [label.trajectory for label in labels] == uids
+    assert close(labels[2].vad, VAD(0.3, -0.4, 0.5)) and labels[2].source == "human"
+    assert close(labels[3].vad, VAD(-1.0, 0.0, 0.0))
+
+    # `vad train` reads the labels file like any other.
+    from vadcli.commands.train import TrainOptions, run
+
+    trained = run([read_session(out)], TrainOptions(iterations=20, check_every=10))
+    assert trained.model is not None and trained.model.training["labels"] == 4
+
+
+def test_app_words_box_keeps_letters_and_unknown_words_are_errors(queries: Path, tmp_path: Path) -> None:
+    pytest.importorskip("textual")
+    store = LabelStore.open(queries, tmp_path / "o.h5", labeller="ann")
+    queue = LabelQueue(store)
+
+    async def script(app, pilot) -> None:  # type: ignore[no-untyped-def]
+        await pilot.press("slash", *"sub quiet", "enter")
+        await settle(app, pilot)
+        assert queue.index == 0 and queue.labelled == 0
+        assert "not known" in str(app.query_one("#status").render())
+        await pilot.press("escape", "s")  # out of the box, s skips
+        assert queue.index == 1
+        await pilot.press("b")
+        assert queue.index == 0
+        await pilot.press("question_mark")
+        await pilot.pause(0.05)
+        assert type(app.screen).__name__ == "HelpScreen"
+        await pilot.press("x")
+        await pilot.pause(0.05)
+        assert type(app.screen).__name__ != "HelpScreen"
+        await pilot.press("ctrl+c")
+
+    run_app(queue, script)
+    assert not (tmp_path / "o.h5").exists()
+
+
+def test_app_redraw_rate_and_next_query_latency(queries: Path, tmp_path: Path) -> None:
+    pytest.importorskip("textual")
+    store = LabelStore.open(queries, tmp_path / "o.h5", labeller="ann")
+    store.save_in_background()
+    queue = LabelQueue(store)
+    measured: dict[str, float] = {}
+
+    async def script(app, pilot) -> None:  # type: ignore[no-untyped-def]
+        await pilot.pause(0.3)
+        start, before = time.perf_counter(), app.view.redraws
+        await pilot.pause(1.0)
+        measured["fps"] = (app.view.redraws - before) / (time.perf_counter() - start)
+        for _ in range(3):
+            await pilot.pause(0.3)  # the person looks at the motion; the next one is prepared meanwhile
+            await pilot.press("enter")
+        await pilot.pause(0.2)
+        await pilot.press("q")
+
+    app = run_app(queue, script)
+    store.close()
+    # Loose bounds so a loaded CI machine passes; docs/labelling.md reports the measured numbers.
+    assert measured["fps"] >= 15.0, measured
+    assert len(app.transitions_ms) == 4 and max(app.transitions_ms[1:]) < 200.0, app.transitions_ms
+
+
+# ------------------------------------------------------------------------------------ SIGKILL
+def _wait(predicate, timeout: float, master: int) -> bool:  # type: ignore[no-untyped-def]
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        readable, _, _ = select.select([master], [], [], 0.05)
+        if readable:
+            try:
+                os.read(master, 1 << 16)
+            except OSError:
+                pass
+        if predicate():
+            return True
+    return False
+
+
+def _labels_on_disk(path: Path) -> int:
+    try:
+        return len(read_session(path).labels)
+    except Exception:  # the file does not exist yet
+        return 0
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="needs a pseudo-terminal")
+def test_sigkill_of_the_real_app_between_labels_loses_nothing(queries: Path, tmp_path: Path) -> None:
+    pytest.importorskip("textual")
+    import fcntl
+    import pty
+    import struct
+    import termios
+
+    out = tmp_path / "killed.h5"
+    code = (
+        "from vadcli.labeller.entry import label_interactive; "
+        f"label_interactive({str(queries)!r}, {str(out)!r}, labeller='kim')"
+    )
+    master, slave = pty.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 30, 100, 0, 0))
+    env = dict(os.environ, TERM="xterm-256color")
+    process = subprocess.Popen(
+        [sys.executable, "-c", code], stdin=slave, stdout=slave, stderr=slave, env=env, start_new_session=True
+    )
+    os.close(slave)
+    try:
+        _wait(lambda: False, 2.0, master)  # let the app start
+        os.write(master, b"\x1b[C\x1b[C\r")  # right, right, Enter: V = +0.10
+        assert _wait(lambda: _labels_on_disk(out) == 1, 15.0, master)
+        os.write(master, b"\x1b[D\r")  # left, Enter: V = -0.05
+        assert _wait(lambda: _labels_on_disk(out) == 2, 15.0, master)
+        os.kill(process.pid, signal.SIGKILL)
+        process.wait(timeout=10)
+    finally:
+        if process.poll() is None:
+            os.kill(process.pid, signal.SIGKILL)
+            process.wait(timeout=10)
+        os.close(master)
+    assert process.returncode == -signal.SIGKILL
+    labels = read_session(out).labels
+    assert [round(label.vad.valence, 6) for label in labels] == [0.1, -0.05]
+    assert all(label.labeller == "kim" for label in labels)
+    assert LabelStore.open(queries, out, labeller="kim").resumed == 2
+
+
+def test_sigkill_of_plain_mode_between_labels_loses_nothing(queries: Path, tmp_path: Path) -> None:
+    out = tmp_path / "plain-killed.h5"
+    code = (
+        "import sys; from vadcli.labeller.entry import label_interactive; "
+        f"label_interactive({str(queries)!r}, {str(out)!r}, labeller='lee', plain=True, motion='none')"
+    )
+    process = subprocess.Popen(
+        [sys.executable, "-c", code],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        bufsize=1,
+    )
+    assert process.stdin is not None and process.stdout is not None
+
+    def read_until(marker: str) -> None:
+        seen = ""
+        while marker not in seen:
+            character = process.stdout.read(1)  # type: ignore[union-attr]
+            assert character, f"process ended before {marker!r}: {seen}"
+            seen += character
+
+    try:
+        read_until("query 1 of 4")
+        process.stdin.write("0.1, 0.2, 0.3\n")
+        process.stdin.flush()
+        read_until("query 2 of 4")  # printed only after the label is on disk
+        process.stdin.write("-0.4 0.5 -0.6\n")
+        process.stdin.flush()
+        read_until("query 3 of 4")
+        os.kill(process.pid, signal.SIGKILL)
+        process.wait(timeout=10)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    labels = read_session(out).labels
+    assert [tuple(label.vad.as_array()) for label in labels] == [(0.1, 0.2, 0.3), (-0.4, 0.5, -0.6)]
+
+
+# ------------------------------------------------------------------------------------ plain mode
+def test_plain_mode_driven_by_a_piped_script(queries: Path, tmp_path: Path) -> None:
+    from vadcli.labeller.entry import label_interactive
+
+    script = "\n".join(
+        [
+            "?",  # help
+            "2, 0, 0",  # out of range: refused, asked again
+            "0.5, -0.5, 0.25",  # query 1
+            "sad",  # query 2: mapped and shown ...
+            "n",  # ... and dropped
+            "so happy",  # mapped again ...
+            "",  # ... and accepted with Enter
+            "s",  # skip query 3
+            "u",  # undo query 2's label: back at query 2
+            "sad",
+            "0.1 0.1 0.1",  # numbers instead of the mapped value; the text is kept
+            "0, 0, 1",  # query 3 (after undo the cursor moves on from query 2)
+            "q",
+        ]
+    )
+    stdout = io.StringIO()
+    out = tmp_path / "plain.h5"
+    count = label_interactive(
+        queries,
+        out,
+        labeller="pat",
+        plain=True,
+        text_to_vad=fake_text_to_vad,
+        stdin=io.StringIO(script + "\n"),
+        stdout=stdout,
+        motion="none",
+    )
+    text = stdout.getvalue()
+    assert "valence must lie in [-1, 1]" in text
+    assert "'so happy' → (+0.90, +0.80, +0.70)  [test-map]" in text
+    assert "removed the label" in text
+    labels = read_session(out).labels
+    assert count == 3 and len(labels) == 3
+    assert close(labels[0].vad, VAD(0.5, -0.5, 0.25)) and labels[0].source == "human"
+    assert close(labels[1].vad, VAD(0.1, 0.1, 0.1)) and labels[1].text == "sad"
+    assert labels[1].text_backend == "test-map; adjusted by hand"
+    assert close(labels[2].vad, VAD(0.0, 0.0, 1.0))
+
+    # Again: resumes at the one query left; the end of input stops it cleanly.
+    stdout = io.StringIO()
+    count = label_interactive(
+        queries,
+        out,
+        labeller="pat",
+        plain=True,
+        text_to_vad=fake_text_to_vad,
+        stdin=io.StringIO(""),
+        stdout=stdout,
+        motion="none",
+    )
+    assert count == 0 and "resuming: 3 of 4 already labelled" in stdout.getvalue()
+
+
+def test_plain_mode_writes_the_motion_as_a_gif(queries: Path, tmp_path: Path) -> None:
+    from vadcli.labeller.entry import label_interactive
+
+    stdout = io.StringIO()
+    folder = tmp_path / "motions"
+    label_interactive(
+        queries,
+        tmp_path / "o.h5",
+        plain=True,
+        labeller="pat",
+        text_to_vad=fake_text_to_vad,
+        stdin=io.StringIO("q\n"),
+        stdout=stdout,
+        motion_dir=folder,
+    )
+    gifs = sorted(folder.glob("query-001-*.gif"))
+    assert len(gifs) == 1 and gifs[0].read_bytes()[:6] == b"GIF89a"
+    assert f"motion: {gifs[0]}" in stdout.getvalue()
+
+
+def test_word_lexicon_mapping() -> None:
+    mapping = WordLexiconTextToVad()
+    vad, backend = mapping("Happy!")
+    assert vad.valence > 0.5 and backend.startswith("lexicon:warriner")
+    with pytest.raises(UnknownWordError, match="phrase"):
+        mapping("a lovely day")
+
+
+# ------------------------------------------------------------------------------------ evaluation
+def evaluation_items() -> list[tuple[Trajectory, str]]:
+    return [(vacuumbot_trajectory(0), "sadness"), (vacuumbot_trajectory(1), "joy"), (vacuumbot_trajectory(2), "fear")]
+
+
+EMOTIONS = ("sadness", "joy", "fear", "confidence")
+
+
+def test_human_evaluator_plain_answers_in_random_order_and_resumes(tmp_path: Path) -> None:
+    questions = evaluation_questions(evaluation_items(), EMOTIONS)
+    assert [q.kind for q in questions] == ["likert", "choose"] * 3
+    order = random_order(questions, __import__("random").Random(7))
+    assert [q.uid for q in order][::2] == [q.uid for q in order][1::2], "a motion's questions stay together"
+    answers_path = tmp_path / "answers.jsonl"
+    stdout = io.StringIO()
+    script = "8\n6\n2 4\n3\nfear joy\n5\n1 1\n1 3\n"
+    evaluator = HumanEvaluator(
+        plain=True, stdin=io.StringIO(script), stdout=stdout, answers_path=answers_path, seed=7, motion="none"
+    )
+    answers = evaluator.ask_all(questions)
+    assert len(answers) == 6 and "answer a whole number from 1 to 7" in stdout.getvalue()
+    assert "pick different emotions" in stdout.getvalue()
+    asked = [q.key for q in order]
+    ratings = [answers[key].rating for key in asked if key.startswith("likert")]
+    rankings = [answers[key].ranking[:2] for key in asked if key.startswith("choose")]
+    assert ratings == [6, 3, 5]
+    assert rankings == [("joy", "confidence"), ("fear", "joy"), ("sadness", "fear")]
+    first = order[0]
+    assert evaluator.likert(first.trajectory, first.emotion_a, first.emotion_b) == 6.0
+    assert evaluator.choose(order[1].trajectory, EMOTIONS)[:2] == ["joy", "confidence"]
+
+    # A new evaluator with the same answers file asks nothing (empty input) and answers the same.
+    again = HumanEvaluator(plain=True, stdin=io.StringIO(""), stdout=io.StringIO(), answers_path=answers_path)
+    assert again.likert(first.trajectory, first.emotion_a, first.emotion_b) == 6.0
+    assert len(AnswerLog(answers_path).answers) == 6
+    with pytest.raises(Interrupted, match="unanswered"):
+        again.likert(first.trajectory, "anger", "patience")
+
+
+def test_parse_choices() -> None:
+    assert parse_choices("2 4", EMOTIONS) == ["joy", "confidence"]
+    assert parse_choices("24", EMOTIONS) == ["joy", "confidence"]
+    assert parse_choices("Fear, sadness", EMOTIONS) == ["fear", "sadness"]
+    with pytest.raises(Exception, match="1 to 4"):
+        parse_choices("5", EMOTIONS)
+
+
+def test_evaluation_app_headless(tmp_path: Path) -> None:
+    pytest.importorskip("textual")
+    from vadcli.labeller.eval_app import EvaluationApp
+
+    questions = evaluation_questions(evaluation_items()[:2], EMOTIONS)
+    log = AnswerLog(tmp_path / "answers.jsonl")
+    app = EvaluationApp(questions, log, evaluator="eve")
+
+    async def main() -> None:
+        async with app.run_test(size=(100, 30)) as pilot:
+            await pilot.pause(0.05)
+            await pilot.press("enter")  # nothing picked: refused
+            assert app.index == 0
+            await pilot.press("2", "6", "enter")  # the last digit counts
+            await pilot.press("3", "3")  # the same emotion twice is refused
+            assert app.picked == ["fear"]
+            await pilot.press("1", "enter")
+            await pilot.press("7", "enter", "2", "enter")  # one emotion is not enough of four
+            assert app.index == 3
+            await pilot.press("1", "enter")
+            await pilot.pause(0.05)
+
+    asyncio.run(main())
+    saved = AnswerLog(tmp_path / "answers.jsonl").answers
+    by_key = {q.key: saved[q.key] for q in questions}
+    values = list(by_key.values())
+    assert values[0].rating == 6 and values[1].ranking[:2] == ("fear", "sadness")
+    assert values[2].rating == 7 and values[3].ranking[:2] == ("joy", "sadness")
+    assert all(answer.evaluator == "eve" for answer in values)
+
+
+def test_two_emotions_need_one_choice() -> None:
+    question = Question.choose(vacuumbot_trajectory(0), ("sadness", "joy"))
+    assert question.needed_choices == 1
+
+
+# ------------------------------------------------------------------------------------ rendering
+def test_half_blocks_carry_upper_and_lower_pixels() -> None:
+    from PIL import Image
+
+    image = Image.new("RGB", (3, 4), (255, 0, 0))
+    image.putpixel((0, 1), (0, 0, 255))
+    rows = image_to_cells(image)
+    assert len(rows) == 2
+    first = rows[0]
+    assert sum(len(segment.text) for segment in first) == 3
+    assert first[0].text == "▀" and first[0].style is not None
+    assert first[0].style.color is not None and first[0].style.color.triplet == (255, 0, 0)
+    assert first[0].style.bgcolor is not None and first[0].style.bgcolor.triplet == (0, 0, 255)
+    assert first[1].text == "▀▀", "equal neighbouring cells are merged"
+
+
+@pytest.mark.parametrize("robot", ["vacuumbot", "cassie", "toy"])
+def test_every_robot_gets_frames_of_the_asked_size(robot: str) -> None:
+    if robot == "vacuumbot":
+        trajectory = vacuumbot_trajectory(1)
+    else:
+        steps = 8
+        t = np.linspace(0.0, 1.0, steps + 1)
+        states = np.zeros((steps + 1, 12))
+        states[:, 0], states[:, 1], states[:, 2] = 2 * t, np.sin(t), 0.9
+        params = {"goal": [2.0, 1.0], "cones": [[0.7, 0.2], [1.4, 1.6]]} if robot == "cassie" else {}
+        trajectory = Trajectory(Task(robot, params), states, np.zeros((steps, 6)), np.full(steps, 0.1))
+    image = drawer_for(robot)(trajectory, 0.3, (90, 30))
+    assert image.size == (90, 30) and image.mode == "RGB"
+    assert len(set(image.getdata())) > 3, "something is drawn"
+
+
+def test_animation_frames_and_preparer() -> None:
+    trajectory = vacuumbot_trajectory(0)
+    animation = build_animation("x", trajectory, drawer_for("vacuumbot"), 40, 8, fps=10.0)
+    assert len(animation.frames) == 21 and animation.duration_s == pytest.approx(2.0)
+    assert all(len(frame) == 8 for frame in animation.frames)
+    assert all(sum(len(s.text) for s in row) == 40 for row in animation.frames[5])
+    assert animation.index_at(0.0) == 0 and animation.index_at(0.15) == 1 and animation.index_at(9.0) == 20
+    preparer = AnimationPreparer("vacuumbot", fps=10.0)
+    future = preparer.request("x", trajectory, 40, 8)
+    assert preparer.request("x", trajectory, 40, 8) is future
+    assert preparer.get("x", trajectory, 40, 8).frames[3] == animation.frames[3]
+    assert preparer.ready("x", 40, 8)
+    preparer.close()
+
+
+def test_write_mp4(tmp_path: Path) -> None:
+    imageio_ffmpeg = pytest.importorskip("imageio_ffmpeg")
+    from vadcli.labeller.video import write_mp4, write_motion
+
+    path = write_mp4(vacuumbot_trajectory(0), tmp_path / "motion.mp4", fps=10.0, hold_s=0.5)
+    assert path.read_bytes()[4:8] == b"ftyp"
+    frames, _ = imageio_ffmpeg.count_frames_and_secs(str(path))
+    assert frames == 21 + 5
+    assert write_motion(vacuumbot_trajectory(0), tmp_path / "m.png").read_bytes()[:4] == b"\x89PNG"

@@ -1,0 +1,92 @@
+"""``vad evaluate``: score a style model on the paper's evaluation (SPEC §6; protocol in
+``vadcli.evaluation``).
+
+The result is a new session holding the evaluated model, every evaluation trajectory (origin
+``"evaluate"``) and, under /evaluation, the settings, the metrics and one record per trajectory with
+every question and answer, so that a result can be audited or re-scored.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+from robots import load_robot
+from vadcli.console import NULL_REPORTER, Reporter
+from vadcli.errors import InvalidOptionError
+from vadcli.evaluation import EvaluationOptions, EvaluationResult, Evaluator, evaluate, make_evaluator
+from vadcli.seeding import check_seed
+from vadcli.session.model import ModelRecord, Session
+
+
+@dataclass(frozen=True)
+class EvaluateOptions:
+    emotions: int = 6
+    """N: the first N evaluation emotions (2, 4 or 6)."""
+    tasks: int = 6
+    """M: random tasks per emotion (Likert; as many again for the choice question unless ``reuse``)."""
+    seed: int = 0
+    evaluator: str = "simulated"
+    reuse: bool = False
+    alpha: float = 100.0
+    base_iterations: int = 100
+    style_iterations: int = 300
+
+    def __post_init__(self) -> None:
+        check_seed(self.seed)
+        if self.emotions not in (2, 4, 6):
+            raise InvalidOptionError(f"-N/--emotions must be 2, 4 or 6, got {self.emotions}")
+        if self.tasks <= 0:
+            raise InvalidOptionError(f"-M/--tasks must be positive, got {self.tasks}")
+
+    def evaluation_options(self) -> EvaluationOptions:
+        return EvaluationOptions(
+            reuse=self.reuse,
+            alpha=self.alpha,
+            base_iterations=self.base_iterations,
+            style_iterations=self.style_iterations,
+        )
+
+
+def run_result(
+    model: ModelRecord,
+    options: EvaluateOptions,
+    *,
+    evaluator: Evaluator | None = None,
+    report: Reporter = NULL_REPORTER,
+) -> tuple[Session, EvaluationResult]:
+    """The evaluation session and the result object (the CLI prints the latter)."""
+    robot = load_robot(model.robot)
+    evaluator = evaluator or make_evaluator(options.evaluator, robot)
+    result = evaluate(
+        model,
+        options.emotions,
+        options.tasks,
+        options.seed,
+        evaluator,
+        options.evaluation_options(),
+        report,
+    )
+    unsolved = sum(1 for r in result.records if not r.success)
+    if unsolved:
+        report.warn(
+            f"{unsolved} of {len(result.records)} evaluation trajectories miss the task's success "
+            "constraint; they are scored all the same and flagged in the records"
+        )
+    session = (
+        Session(robot=model.robot, robot_spec=robot.spec.as_dict())
+        .with_model(model)
+        .with_trajectories(result.trajectories)
+        .with_evaluation(result.as_dict())
+        .with_history("evaluate", options=asdict(options), seed=options.seed)
+    )
+    return session, result
+
+
+def run(
+    model: ModelRecord,
+    options: EvaluateOptions,
+    *,
+    evaluator: Evaluator | None = None,
+    report: Reporter = NULL_REPORTER,
+) -> Session:
+    return run_result(model, options, evaluator=evaluator, report=report)[0]

@@ -1,0 +1,724 @@
+"""``vad experiment``: the paper's simulated-human experiment (SPEC §6) as a sweep of independent runs.
+
+One run is (method, N, seed): starting from an untrained model, K rounds of B queries each, the
+queries' targets drawn by the ``eval`` strategy (the N evaluation emotions with replacement, for every
+method, so that the methods see the same targets and tasks for the same seed), labelled by the simulated
+human, and the model retrained on every label so far; the model is evaluated (``vadcli.evaluation``,
+M tasks per emotion) before training and after every round. Everything random in a run comes from its
+seed, so a run gives the same numbers on any executor and any number of workers.
+
+Speed: the optimiser's cost is dominated by per-iteration overhead, not batch size, so each phase
+optimises its evaluation trajectories and the next round's queries (both use the same model) in one
+batch (``combine_batches``). The queries are chosen exactly as ``vad query --strategy eval`` chooses
+them (``select_queries``; a test holds the two equal); ``combine_batches=False`` calls ``query.run``
+instead.
+
+The sweep (``run_sweep``) does no IO; the results file (HDF5 with every run, plus a tidy CSV) is read
+and written by ``read_results`` / ``write_results`` / ``write_csv``, which the CLI calls after each run
+so that an interrupted sweep resumes without redoing finished runs.
+"""
+
+from __future__ import annotations
+
+import csv
+import errno
+import io
+import json
+import math
+import os
+import platform
+import tempfile
+import time
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field, fields
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from vadcli import __version__
+from vadcli.console import NULL_REPORTER, Reporter
+from vadcli.errors import InvalidOptionError, OutputError, SessionFileError
+from vadcli.executors import Executor, single_thread_torch
+from vadcli.model.records import METHODS
+from vadcli.seeding import check_seed
+
+if TYPE_CHECKING:
+    from robots.base import Robot
+    from vadcli.commands.query import QueryOptions
+    from vadcli.queries import QueryTarget
+    from vadcli.session.model import ModelRecord, Session
+    from vadcli.types import Task, Trajectory
+
+RESULTS_FORMAT = "vad-experiment"
+RESULTS_VERSION = 1
+EMOTION_COUNTS = (2, 4, 6)
+CSV_COLUMNS = ("method", "emotions", "seed", "round", "queries", "emotion", "metric", "value", "chance")
+CURVE_METRICS = ("quality", "top1", "top2", "success_rate")
+
+
+# ------------------------------------------------------------------------------------ configuration
+@dataclass(frozen=True)
+class RunSettings:
+    """Everything every run of a sweep shares; a results file holds runs of one RunSettings only."""
+
+    rounds: int = 4
+    batch: int = 20
+    tasks: int = 6
+    """M: evaluation tasks per emotion."""
+    reuse: bool = False
+    """Ask the choice question of the Likert trajectories (halves the evaluation's optimisations)."""
+    alpha: float = 100.0
+    base_iterations: int = 100
+    style_iterations: int = 300
+    train_iterations: int = 3000
+    robot: str = "vacuumbot"
+    combine_batches: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("rounds", "batch", "tasks", "train_iterations"):
+            if getattr(self, name) <= 0:
+                raise InvalidOptionError(
+                    f"--{name.replace('_', '-')} must be positive, got {getattr(self, name)}"
+                )
+        if self.base_iterations < 0 or self.style_iterations < 0:
+            raise InvalidOptionError("optimiser iteration limits must be non-negative")
+        if not (math.isfinite(self.alpha) and self.alpha >= 0):
+            raise InvalidOptionError(f"--alpha must be a non-negative number, got {self.alpha}")
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> RunSettings:
+        known = {f.name for f in fields(cls)}
+        unknown = set(data) - known
+        if unknown:
+            raise SessionFileError(f"unknown experiment settings {sorted(unknown)}")
+        return cls(**dict(data))
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    methods: tuple[str, ...] = METHODS
+    emotion_counts: tuple[int, ...] = EMOTION_COUNTS
+    seeds: tuple[int, ...] = tuple(range(6))
+    settings: RunSettings = field(default_factory=RunSettings)
+
+    def __post_init__(self) -> None:
+        for method in self.methods:
+            if method not in METHODS:
+                raise InvalidOptionError(
+                    f"--methods: unknown method {method!r}; choose from {', '.join(METHODS)}"
+                )
+        for count in self.emotion_counts:
+            if count not in EMOTION_COUNTS:
+                raise InvalidOptionError(f"--emotions: N must be 2, 4 or 6, got {count}")
+        for seed in self.seeds:
+            check_seed(seed)
+        if not (self.methods and self.emotion_counts and self.seeds):
+            raise InvalidOptionError("a sweep needs at least one method, one N and one seed")
+
+    def runs(self) -> list[RunSpec]:
+        """Every run, heaviest first (N descending) so that the pool stays busy to the end."""
+        specs = [
+            RunSpec(method, count, seed, self.settings)
+            for count in sorted(set(self.emotion_counts), reverse=True)
+            for method in dict.fromkeys(self.methods)
+            for seed in dict.fromkeys(self.seeds)
+        ]
+        return specs
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    method: str
+    emotions: int
+    seed: int
+    settings: RunSettings
+
+    @property
+    def key(self) -> str:
+        return run_key(self.method, self.emotions, self.seed)
+
+    @property
+    def evaluation_trajectories(self) -> int:
+        return self.emotions * self.settings.tasks * (1 if self.settings.reuse else 2)
+
+    @property
+    def weight(self) -> float:
+        """Rough cost in 'trajectory optimisations' (for the progress bar's ETA only)."""
+        s = self.settings
+        networks = 1 if self.method == "ours" else self.emotions
+        return (s.rounds + 1) * self.evaluation_trajectories + s.rounds * s.batch + 8.0 * networks * s.rounds
+
+    def as_job(self) -> dict[str, Any]:
+        return {
+            "method": self.method,
+            "emotions": self.emotions,
+            "seed": self.seed,
+            "settings": self.settings.as_dict(),
+        }
+
+    @classmethod
+    def from_job(cls, job: Mapping[str, Any]) -> RunSpec:
+        return cls(
+            method=str(job["method"]),
+            emotions=int(job["emotions"]),
+            seed=int(job["seed"]),
+            settings=RunSettings.from_dict(job["settings"]),
+        )
+
+
+def run_key(method: str, emotions: int, seed: int) -> str:
+    return f"{method}/n{emotions}/s{seed}"
+
+
+# ------------------------------------------------------------------------------------- one run
+def untrained_cost_model(robot: Robot, method: str, emotions: int, seed: int) -> ModelRecord:
+    """SEP / SEP-ALL before any label: one randomly initialised cost network per evaluation emotion.
+
+    Initialised exactly as ``vad train`` initialises them (``child_seed(seed, "network-init", i)``).
+    """
+    import torch
+
+    from lexicon import evaluation_emotions
+    from vadcli.model.records import default_architecture
+    from vadcli.model.style_net import StyleNet
+    from vadcli.seeding import child_seed
+    from vadcli.session.model import ModelRecord
+
+    architecture = default_architecture(robot, "cost")
+    networks = {}
+    for index, name in enumerate(evaluation_emotions(emotions)):
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(child_seed(seed, "network-init", index))
+            networks[name] = StyleNet(architecture).weights()
+    return ModelRecord(
+        method=method,
+        robot=robot.spec.name,
+        architecture=architecture.as_dict(),
+        networks=networks,
+        training={"labels": 0, "note": "untrained"},
+    )
+
+
+def initial_model(robot: Robot, method: str, emotions: int, seed: int) -> ModelRecord:
+    from vadcli.model.records import untrained_model
+
+    if method == "ours":
+        return untrained_model(robot, seed)
+    return untrained_cost_model(robot, method, emotions, seed)
+
+
+def query_options(spec: RunSpec, round_index: int) -> QueryOptions:
+    from vadcli.commands.query import QueryOptions
+
+    s = spec.settings
+    return QueryOptions(
+        robot=s.robot,
+        batch=s.batch,
+        strategy="eval",
+        seed=spec.seed,
+        round=round_index,
+        alpha=s.alpha,
+        base_iterations=s.base_iterations,
+        style_iterations=s.style_iterations,
+        evaluation_emotions=spec.emotions,
+        method=spec.method,
+    )
+
+
+def select_queries(options: QueryOptions) -> tuple[list[QueryTarget], list[Task], list[int]]:
+    """The targets, tasks and task seeds ``query.run`` picks for ``--strategy eval`` (no optimisation)."""
+    from lexicon import evaluation_emotions
+    from robots import load_robot
+    from vadcli.queries import select_targets
+    from vadcli.seeding import child_seed, stream
+    from vadcli.types import Task
+
+    if options.strategy != "eval" or options.round is None:
+        raise InvalidOptionError(
+            "the experiment selects queries with the eval strategy and an explicit round"
+        )
+    robot = load_robot(options.robot)
+    round_index = int(options.round)
+    targets = select_targets(
+        "eval",
+        options.batch,
+        stream(options.seed, "targets", round_index),
+        evaluation=evaluation_emotions(options.evaluation_emotions),
+    )
+    seeds = [child_seed(options.seed, "task", round_index, i) for i in range(options.batch)]
+    tasks = []
+    for s in seeds:
+        task = robot.sample_task(np.random.default_rng(s))
+        tasks.append(Task(robot=task.robot, params=task.params, seed=s))
+    return targets, tasks, seeds
+
+
+def query_session(
+    options: QueryOptions,
+    model: ModelRecord,
+    targets: Sequence[QueryTarget],
+    seeds: Sequence[int],
+    planned: Sequence[Trajectory],
+) -> Session:
+    """The session ``query.run`` would return for these already optimised queries."""
+    from robots import load_robot
+    from vadcli.session.model import Session, StoredTrajectory
+
+    robot = load_robot(options.robot)
+    items = [
+        StoredTrajectory(
+            trajectory=trajectory,
+            features=robot.features(trajectory),
+            origin="query",
+            round=int(options.round or 0),
+            seed=seeds[i],
+            method=model.method,
+            model_hash=model.sha256,
+            target_name=targets[i].name,
+        )
+        for i, trajectory in enumerate(planned)
+    ]
+    session = Session(robot=robot.spec.name, robot_spec=robot.spec.as_dict())
+    return session.with_trajectories(items).with_history("query", options=asdict(options), seed=options.seed)
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"not JSON-serialisable: {type(value).__name__}")
+
+
+def run_one(spec: RunSpec, report: Reporter = NULL_REPORTER) -> dict[str, Any]:
+    """One (method, N, seed) run: evaluate, then K times (query, label, train, evaluate).
+
+    Returns a JSON-able dict: the metric curves, every evaluation (summary and per-trajectory answers),
+    each round's training summary and where the time went.
+    """
+    from lexicon import evaluation_emotions
+    from robots import load_robot
+    from vadcli.commands import label, query, train
+    from vadcli.commands.query import plan_trajectories
+    from vadcli.evaluation import (
+        EvaluationOptions,
+        SimulatedEvaluator,
+        evaluation_items,
+        score,
+        stored_evaluation_trajectories,
+    )
+    from vadcli.queries import QueryTarget
+
+    s = spec.settings
+    started = time.perf_counter()
+    timings = {"optimisation_s": 0.0, "training_s": 0.0, "labelling_s": 0.0, "scoring_s": 0.0}
+    plans: list[dict[str, Any]] = []
+    with single_thread_torch():
+        robot = load_robot(s.robot)
+        evaluator = SimulatedEvaluator(robot)
+        targets = evaluation_emotions(spec.emotions)
+        model = initial_model(robot, spec.method, spec.emotions, spec.seed)
+        options = EvaluationOptions(
+            reuse=s.reuse,
+            alpha=s.alpha,
+            base_iterations=s.base_iterations,
+            style_iterations=s.style_iterations,
+        )
+        items = evaluation_items(robot.spec.name, spec.emotions, s.tasks, spec.seed, reuse=s.reuse)
+        evaluation_targets = [QueryTarget(vad=targets[item.emotion], name=item.emotion) for item in items]
+        label_sessions: list[Any] = []
+        phases: list[dict[str, Any]] = []
+        training: list[dict[str, Any]] = []
+        for phase in range(s.rounds + 1):
+            querying = phase < s.rounds
+            options_q = query_options(spec, phase) if querying else None
+            tick = time.perf_counter()
+            queries = None
+            if options_q is not None and s.combine_batches:
+                q_targets, q_tasks, q_seeds = select_queries(options_q)
+                planned = plan_trajectories(
+                    s.robot,
+                    [item.task for item in items] + q_tasks,
+                    evaluation_targets + q_targets,
+                    model,
+                    alpha=s.alpha,
+                    base_iterations=s.base_iterations,
+                    style_iterations=s.style_iterations,
+                    report=NULL_REPORTER,
+                )
+                evaluation_planned = planned[: len(items)]
+                queries = query_session(options_q, model, q_targets, q_seeds, planned[len(items) :])
+            else:
+                evaluation_planned = plan_trajectories(
+                    s.robot,
+                    [item.task for item in items],
+                    evaluation_targets,
+                    model,
+                    alpha=s.alpha,
+                    base_iterations=s.base_iterations,
+                    style_iterations=s.style_iterations,
+                    report=NULL_REPORTER,
+                )
+                if options_q is not None:
+                    queries = query.run(label_sessions, options_q, model=model)
+            seconds = time.perf_counter() - tick
+            timings["optimisation_s"] += seconds
+            plans.append(
+                {
+                    "phase": phase,
+                    "evaluation": len(items),
+                    "queries": s.batch if querying else 0,
+                    "combined": bool(querying and s.combine_batches),
+                    "seconds": seconds,
+                }
+            )
+            tick = time.perf_counter()
+            stored = stored_evaluation_trajectories(robot, items, evaluation_planned, model)
+            result = score(model, items, stored, evaluator, spec.emotions, s.tasks, spec.seed, options)
+            timings["scoring_s"] += time.perf_counter() - tick
+            phases.append({"round": phase, "queries": phase * s.batch, "evaluation": result.as_dict()})
+            if queries is None:
+                continue
+            tick = time.perf_counter()
+            label_sessions.append(label.run_simulated(queries, label.LabelOptions()))
+            timings["labelling_s"] += time.perf_counter() - tick
+            tick = time.perf_counter()
+            trained = train.run(
+                label_sessions,
+                train.TrainOptions(
+                    method=spec.method,
+                    seed=spec.seed,
+                    iterations=s.train_iterations,
+                    evaluation_emotions=spec.emotions,
+                ),
+            )
+            timings["training_s"] += time.perf_counter() - tick
+            assert trained.model is not None
+            model = trained.model
+            training.append({"round": phase + 1, "sha256": model.sha256, **dict(model.training)})
+            report.info(f"{spec.key}: round {phase + 1} trained on {model.training.get('labels')} labels")
+    timings["total_s"] = time.perf_counter() - started
+    timings["other_s"] = timings["total_s"] - sum(
+        timings[k] for k in ("optimisation_s", "training_s", "labelling_s", "scoring_s")
+    )
+    result_dict = {
+        "key": spec.key,
+        "method": spec.method,
+        "emotions": spec.emotions,
+        "seed": spec.seed,
+        "settings": s.as_dict(),
+        "emotion_names": list(targets),
+        "queries": [p["queries"] for p in phases],
+        "chance": phases[0]["evaluation"]["chance"],
+        "metrics": {metric: [p["evaluation"]["overall"][metric] for p in phases] for metric in CURVE_METRICS},
+        "per_emotion": {
+            metric: {name: [p["evaluation"]["per_emotion"][name][metric] for p in phases] for name in targets}
+            for metric in ("quality", "top1", "top2")
+        },
+        "phases": phases,
+        "training": training,
+        "timings": {**timings, "plans": plans},
+        "worker": {"pid": os.getpid(), "host": platform.node()},
+        "tool_version": __version__,
+    }
+    # Pure JSON data, so every executor moves and stores exactly the same thing.
+    data: dict[str, Any] = json.loads(json.dumps(result_dict, default=_json_default))
+    return data
+
+
+def execute_run(job: dict[str, Any]) -> dict[str, Any]:
+    """The executors' job function: a run described by ``RunSpec.as_job()``."""
+    return run_one(RunSpec.from_job(job))
+
+
+# ----------------------------------------------------------------------------------------- sweep
+@dataclass(frozen=True)
+class SweepOutcome:
+    results: dict[str, dict[str, Any]]
+    """Every run of the config that is done (finished before, or now), by key."""
+    computed: tuple[str, ...]
+    skipped: tuple[str, ...]
+    wall_time_s: float
+
+
+def run_sweep(
+    config: ExperimentConfig,
+    executor: Executor,
+    *,
+    finished: Mapping[str, dict[str, Any]] | None = None,
+    on_result: Callable[[dict[str, Any], dict[str, dict[str, Any]]], None] | None = None,
+    report: Reporter = NULL_REPORTER,
+) -> SweepOutcome:
+    """Run every run of ``config`` that ``finished`` does not hold yet.
+
+    ``on_result(result, all_results)`` is called after each run (the CLI saves the file there).
+    """
+    finished = dict(finished or {})
+    specs = config.runs()
+    todo = [spec for spec in specs if spec.key not in finished]
+    skipped = tuple(spec.key for spec in specs if spec.key in finished)
+    results = {spec.key: finished[spec.key] for spec in specs if spec.key in finished}
+    if skipped:
+        report.info(f"resuming: {len(skipped)} of {len(specs)} runs are already done")
+    computed: list[str] = []
+    start = time.perf_counter()
+    total = sum(spec.weight for spec in todo)
+    if todo:
+        report.info(
+            f"{len(todo)} runs on {executor.workers} worker(s) ({executor.name}): "
+            f"{', '.join(config.methods)} × N {{{', '.join(map(str, config.emotion_counts))}}} × "
+            f"{len(config.seeds)} seeds, {config.settings.rounds} rounds of {config.settings.batch} queries"
+        )
+    with report.progress(f"experiment: {len(todo)} runs", total=total) as bar:
+        stream = executor.map_unordered(execute_run, [spec.as_job() for spec in todo])
+        try:
+            for index, result in stream:
+                spec = todo[index]
+                results[spec.key] = result
+                computed.append(spec.key)
+                if on_result is not None:
+                    on_result(result, results)
+                final = {m: result["metrics"][m][-1] for m in ("quality", "top1", "top2")}
+                report.info(
+                    f"[{len(computed)}/{len(todo)}] {spec.key}: Quality {final['quality']:.2f}, "
+                    f"Top-1 {final['top1']:.2f}, Top-2 {final['top2']:.2f} "
+                    f"({result['timings']['total_s']:.0f} s)"
+                )
+                bar.advance(spec.weight)
+        finally:
+            close = getattr(stream, "close", None)
+            if close is not None:
+                close()
+    ordered = {spec.key: results[spec.key] for spec in specs if spec.key in results}
+    return SweepOutcome(ordered, tuple(computed), skipped, time.perf_counter() - start)
+
+
+# ----------------------------------------------------------------------------------- aggregation
+def _finite(values: Iterable[Any]) -> list[float]:
+    return [float(v) for v in values if v is not None and math.isfinite(float(v))]
+
+
+def aggregate(results: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """Mean and standard error over seeds: one row per (method, N, round, metric)."""
+    groups: dict[tuple[str, int], list[Mapping[str, Any]]] = {}
+    for result in results:
+        groups.setdefault((result["method"], int(result["emotions"])), []).append(result)
+    rows = []
+    order = {m: i for i, m in enumerate(METHODS)}
+    for (method, count), runs in sorted(groups.items(), key=lambda g: (g[0][1], order.get(g[0][0], 99))):
+        rounds = min(len(r["queries"]) for r in runs)
+        for metric in CURVE_METRICS:
+            for k in range(rounds):
+                values = _finite(r["metrics"][metric][k] for r in runs)
+                mean = float(np.mean(values)) if values else None
+                se = float(np.std(values, ddof=1) / math.sqrt(len(values))) if len(values) > 1 else None
+                rows.append(
+                    {
+                        "method": method,
+                        "emotions": count,
+                        "round": k,
+                        "queries": int(runs[0]["queries"][k]),
+                        "metric": metric,
+                        "mean": mean,
+                        "se": se,
+                        "seeds": len(values),
+                        "chance": runs[0]["chance"].get(metric),
+                    }
+                )
+    return rows
+
+
+def final_table(results: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """The last round's mean ± SE per (method, N) for Quality, Top-1, Top-2 and the success rate."""
+    rows = aggregate(results)
+    last: dict[tuple[str, int], int] = {}
+    for row in rows:
+        key = (row["method"], row["emotions"])
+        last[key] = max(last.get(key, 0), row["round"])
+    table: dict[tuple[str, int], dict[str, Any]] = {}
+    for row in rows:
+        key = (row["method"], row["emotions"])
+        if row["round"] != last[key]:
+            continue
+        entry = table.setdefault(
+            key, {"method": key[0], "emotions": key[1], "queries": row["queries"], "seeds": row["seeds"]}
+        )
+        entry[row["metric"]] = row["mean"]
+        entry[row["metric"] + "_se"] = row["se"]
+        entry[row["metric"] + "_chance"] = row["chance"]
+    return list(table.values())
+
+
+def timing_summary(results: Iterable[Mapping[str, Any]]) -> dict[str, float]:
+    """Seconds spent (summed over runs, i.e. CPU-seconds of the workers) per activity."""
+    totals = {"optimisation_s": 0.0, "training_s": 0.0, "labelling_s": 0.0, "scoring_s": 0.0, "total_s": 0.0}
+    for result in results:
+        for name in totals:
+            totals[name] += float(result["timings"].get(name, 0.0))
+    return totals
+
+
+# ---------------------------------------------------------------------------------- results file
+def now_iso() -> str:
+    return datetime.now(UTC).isoformat(timespec="seconds")
+
+
+@dataclass(frozen=True)
+class ResultsFile:
+    settings: RunSettings
+    results: dict[str, dict[str, Any]]
+    sweeps: tuple[dict[str, Any], ...] = ()
+    created_at: str = field(default_factory=now_iso)
+
+
+def group_name(key: str) -> str:
+    return key.replace("/", "__")
+
+
+def read_results(path: str | Path) -> ResultsFile:
+    """A results file, validated; every problem is one SessionFileError naming the file and place."""
+    import h5py
+
+    name = str(path)
+    file = Path(name)
+    if not file.exists():
+        raise SessionFileError(f"{name}: no such file")
+    try:
+        with h5py.File(file, "r") as handle:
+            if handle.attrs.get("format") != RESULTS_FORMAT:
+                raise SessionFileError(f"{name}: not a vad experiment results file")
+            version = int(handle.attrs.get("format_version", 0))
+            if version > RESULTS_VERSION:
+                raise SessionFileError(f"{name}: results format {version} is newer than this vad reads")
+            settings = RunSettings.from_dict(json.loads(str(handle.attrs["settings"])))
+            sweeps = tuple(json.loads(str(handle.attrs.get("sweeps", "[]"))))
+            results: dict[str, dict[str, Any]] = {}
+            for group_key, group in handle.get("runs", {}).items():
+                raw = group["result"][()]
+                text = raw.decode("utf-8") if isinstance(raw, bytes) else str(raw)
+                try:
+                    result = json.loads(text)
+                except json.JSONDecodeError:
+                    raise SessionFileError(f"{name}:/runs/{group_key}/result: not valid JSON") from None
+                results[result["key"]] = result
+            created = str(handle.attrs.get("created_at", now_iso()))
+    except SessionFileError:
+        raise
+    except (OSError, KeyError, ValueError, TypeError) as error:
+        raise SessionFileError(f"{name}: unreadable experiment results ({error})") from None
+    return ResultsFile(settings=settings, results=results, sweeps=sweeps, created_at=created)
+
+
+def write_results(path: str | Path, contents: ResultsFile) -> None:
+    """Write the whole results file atomically (temp file + rename); the CSV goes next to it."""
+    import h5py
+
+    target = Path(path)
+    folder = target.parent if str(target.parent) else Path(".")
+    if not folder.exists():
+        raise OutputError(f"{target}: folder {folder} does not exist")
+    descriptor, temp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=folder)
+    os.close(descriptor)
+    text = h5py.string_dtype("utf-8")
+    try:
+        with h5py.File(temp_name, "w", track_order=True) as handle:
+            handle.attrs["format"] = RESULTS_FORMAT
+            handle.attrs["format_version"] = RESULTS_VERSION
+            handle.attrs["tool_version"] = __version__
+            handle.attrs["created_at"] = contents.created_at
+            handle.attrs["updated_at"] = now_iso()
+            handle.attrs["settings"] = json.dumps(contents.settings.as_dict(), sort_keys=True)
+            handle.attrs["sweeps"] = json.dumps(list(contents.sweeps))
+            runs = handle.create_group("runs")
+            for key in sorted(contents.results):
+                result = contents.results[key]
+                group = runs.create_group(group_name(key))
+                group.attrs["method"] = result["method"]
+                group.attrs["emotions"] = int(result["emotions"])
+                group.attrs["seed"] = int(result["seed"])
+                group.attrs["wall_time_s"] = float(result["timings"]["total_s"])
+                group.create_dataset("queries", data=np.asarray(result["queries"], dtype=np.int64))
+                for metric in CURVE_METRICS:
+                    values = [np.nan if v is None else v for v in result["metrics"][metric]]
+                    group.create_dataset(metric, data=np.asarray(values, dtype=np.float64))
+                group.create_dataset("result", data=json.dumps(result), dtype=text)
+        os.replace(temp_name, target)
+    except OSError as error:
+        reason = "disk full" if error.errno == errno.ENOSPC else (error.strerror or str(error))
+        raise OutputError(f"{target}: cannot write ({reason}); nothing was changed") from None
+    finally:
+        if os.path.exists(temp_name):
+            os.unlink(temp_name)
+
+
+def tidy_rows(results: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """One row per (run, round, emotion or "all", metric)."""
+    rows = []
+    for result in sorted(results, key=lambda r: (r["method"], r["emotions"], r["seed"])):
+        for k, queries in enumerate(result["queries"]):
+            base = {
+                "method": result["method"],
+                "emotions": result["emotions"],
+                "seed": result["seed"],
+                "round": k,
+                "queries": queries,
+            }
+            for metric in CURVE_METRICS:
+                rows.append(
+                    {
+                        **base,
+                        "emotion": "all",
+                        "metric": metric,
+                        "value": result["metrics"][metric][k],
+                        "chance": result["chance"].get(metric, ""),
+                    }
+                )
+            for metric in ("quality", "top1", "top2"):
+                for emotion, values in result["per_emotion"][metric].items():
+                    rows.append(
+                        {
+                            **base,
+                            "emotion": emotion,
+                            "metric": metric,
+                            "value": values[k],
+                            "chance": result["chance"][metric],
+                        }
+                    )
+    return rows
+
+
+def write_csv(path: str | Path, results: Iterable[Mapping[str, Any]]) -> None:
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=list(CSV_COLUMNS), lineterminator="\n")
+    writer.writeheader()
+    for row in tidy_rows(results):
+        writer.writerow({k: ("" if row[k] is None else row[k]) for k in CSV_COLUMNS})
+    target = Path(path)
+    descriptor, temp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    try:
+        with os.fdopen(descriptor, "w", encoding="utf-8") as handle:
+            handle.write(buffer.getvalue())
+        os.replace(temp_name, target)
+    except OSError as error:
+        raise OutputError(f"{target}: cannot write ({error.strerror or error})") from None
+    finally:
+        if os.path.exists(temp_name):
+            os.unlink(temp_name)
+
+
+def settings_difference(stored: RunSettings, wanted: RunSettings) -> list[str]:
+    a, b = stored.as_dict(), wanted.as_dict()
+    return [f"{k}: file {a[k]!r}, now {b[k]!r}" for k in a if a[k] != b[k]]
+
+
+def machine_load() -> dict[str, Any]:
+    try:
+        one, five, fifteen = os.getloadavg()
+    except OSError:  # pragma: no cover - not on every platform
+        one = five = fifteen = float("nan")
+    return {"cpu_count": os.cpu_count(), "load_1m": one, "load_5m": five, "load_15m": fifteen}

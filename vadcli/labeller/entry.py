@@ -1,0 +1,91 @@
+"""``label_interactive``: the entry point of ``vad label`` for a person (textual app or plain lines)."""
+
+from __future__ import annotations
+
+import getpass
+import os
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TextIO
+
+from vadcli.errors import InvalidOptionError
+from vadcli.labeller.language import TextToVad, default_text_to_vad
+from vadcli.labeller.store import LabelQueue, LabelStore
+
+
+def default_labeller() -> str:
+    """The login name, else 'human'."""
+    try:
+        name = getpass.getuser()
+    except (KeyError, OSError):
+        name = ""
+    return name or "human"
+
+
+def full_screen_possible(stdin: TextIO, stdout: TextIO) -> bool:
+    """Whether a full-screen app can run: both streams are terminals and TERM is not 'dumb'."""
+    try:
+        terminals = stdin.isatty() and stdout.isatty()
+    except (AttributeError, ValueError):
+        return False
+    return terminals and os.environ.get("TERM", "") not in ("", "dumb")
+
+
+def label_interactive(
+    input_path: str | Path,
+    output_path: str | Path,
+    *,
+    labeller: str | None = None,
+    plain: bool = False,
+    text_to_vad: TextToVad | None = None,
+    stdin: TextIO | None = None,
+    stdout: TextIO | None = None,
+    relabel: bool = False,
+    motion: str = "gif",
+    motion_dir: Path | None = None,
+    lexicon: str | None = None,
+    argv: Sequence[str] = (),
+) -> int:
+    """Label the input's unlabelled queries by hand, saving ``output_path`` after every answer.
+
+    Resumes from ``output_path`` when it exists and holds the same trajectories. ``plain`` (or streams
+    that are not terminals) prompts line by line on ``stdin``/``stdout``; ``motion`` (``gif``, ``strip``,
+    ``none``) is how plain mode shows each motion, written into ``motion_dir`` (default: a temporary
+    folder). Returns the number of labels this run added to the output (less the ones it undid).
+    """
+    if str(input_path) == "-":
+        raise InvalidOptionError(
+            "interactive labelling needs the session as a file (standard input is for answers)"
+        )
+    stdin = stdin or sys.stdin
+    stdout = stdout or sys.stdout
+    use_plain = plain or not full_screen_possible(stdin, stdout)
+    name = (labeller or "").strip() or default_labeller()
+    store = LabelStore.open(
+        input_path,
+        output_path,
+        labeller=name,
+        relabel=relabel,
+        mode="plain" if use_plain else "app",
+        argv=argv,
+    )
+    before = len(store.own)
+    queue = LabelQueue(store)
+    mapper = text_to_vad or default_text_to_vad(lexicon)
+    if use_plain:
+        from vadcli.labeller.plain import run_plain
+
+        run_plain(queue, text_to_vad=mapper, stdin=stdin, stdout=stdout, motion=motion, motion_dir=motion_dir)
+    else:
+        from vadcli.labeller.app import LabellerApp
+
+        store.save_in_background()
+        try:
+            app = LabellerApp(
+                queue, robot=store.base.robot, text_to_vad=mapper, input_name=Path(input_path).name
+            )
+            app.run()
+        finally:
+            store.close()
+    return len(store.own) - before

@@ -1,0 +1,240 @@
+"""The full-screen human evaluation (textual): the same motion view as the labeller, then a Likert
+scale (1..7, "is this more B than A?") or a top-1 / top-2 choice, answered with digits and Enter.
+
+Each answer is appended to the ``AnswerLog`` (fsynced) the moment it is confirmed.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from typing import ClassVar
+
+from rich.text import Text
+from textual.app import App, ComposeResult
+from textual.binding import Binding, BindingType
+from textual.widgets import Footer, Static
+
+from vadcli.errors import InvalidInputError
+from vadcli.labeller.human_eval import LIKERT_POINTS, AnswerLog, Question, choice_answer, likert_answer
+from vadcli.labeller.terminal_render import AnimationPreparer
+from vadcli.labeller.widgets import AnimationView, HelpScreen, playback_text
+
+EVAL_HELP = """[b]vad evaluate — human[/b]
+
+[b]Motion[/b]   space pause/play · r replay · + / - speed · , / . one frame back / forward
+[b]Likert[/b]   1 … 7: 1 = clearly the first emotion, 4 = equal / unsure, 7 = clearly the second
+[b]Choice[/b]   press the number of the emotion shown most, then of the second most
+[b]Answer[/b]   Enter confirms · Backspace clears · ? help · q or Ctrl-C quit (answers so far are kept)
+
+Press any key to close this help."""
+
+
+class EvaluationApp(App[None]):
+    TITLE = "vad evaluate"
+    CSS = """
+    Screen { layout: vertical; }
+    #title { height: 1; background: $primary-background; padding: 0 1; }
+    #playback { height: 1; padding: 0 1; }
+    #question { height: 1; padding: 0 1; text-style: bold; }
+    #choices { height: 3; padding: 0 1; }
+    #status { height: 1; padding: 0 1; }
+    """
+
+    BINDINGS: ClassVar[list[BindingType]] = [
+        Binding("enter", "confirm", "confirm"),
+        Binding("backspace", "clear", "clear"),
+        *[Binding(str(n), f"pick({n})", str(n), show=False) for n in range(1, 10)],
+        Binding("space", "toggle_play", "pause", show=False),
+        Binding("r", "replay", "replay"),
+        Binding("plus,equals_sign", "speed(1)", "faster", show=False),
+        Binding("minus", "speed(-1)", "slower", show=False),
+        Binding("comma", "step(-1)", "frame back", show=False),
+        Binding("full_stop", "step(1)", "frame forward", show=False),
+        Binding("question_mark", "help", "help"),
+        Binding("q", "quit", "quit"),
+        Binding("ctrl+c", "quit", "quit", show=False, priority=True),
+    ]
+
+    def __init__(self, questions: Sequence[Question], log: AnswerLog, *, evaluator: str = "human") -> None:
+        super().__init__()
+        self.questions = list(questions)
+        self.answer_log = log
+        self.evaluator = evaluator
+        robot = self.questions[0].trajectory.task.robot if self.questions else "vacuumbot"
+        self.preparer = AnimationPreparer(robot)
+        self.index = 0
+        self.picked: list[str] = []
+        self.rating: int | None = None
+        self.started = time.monotonic()
+        self.asked_at = time.monotonic()
+        self.motion_numbers: dict[str, int] = {}
+        for question in self.questions:
+            self.motion_numbers.setdefault(question.uid, len(self.motion_numbers) + 1)
+
+    def compose(self) -> ComposeResult:
+        yield Static(id="title")
+        yield AnimationView(id="animation")
+        yield Static(id="playback")
+        yield Static(id="question")
+        yield Static(id="choices")
+        yield Static(id="status")
+        yield Footer()
+
+    @property
+    def view(self) -> AnimationView:
+        return self.query_one(AnimationView)
+
+    @property
+    def current(self) -> Question | None:
+        return self.questions[self.index] if self.index < len(self.questions) else None
+
+    def on_mount(self) -> None:
+        self.set_interval(0.1, self._update_bars)
+        self.call_after_refresh(self._show, True)
+
+    def on_unmount(self) -> None:
+        self.preparer.close()
+
+    def _cells(self) -> tuple[int, int]:
+        return max(16, self.view.size.width), max(4, self.view.size.height)
+
+    def _show(self, new_motion: bool) -> None:
+        question = self.current
+        self.picked, self.rating = [], None
+        if question is None:
+            self.exit()
+            return
+        columns, rows = self._cells()
+        if new_motion or self.view.animation is None or self.view.animation.key != question.uid:
+            self.view.show(self.preparer.get(question.uid, question.trajectory, columns, rows))
+        for later in self.questions[self.index + 1 :]:
+            if later.uid != question.uid:
+                self.preparer.request(later.uid, later.trajectory, columns, rows)
+                break
+        self.asked_at = time.monotonic()
+        self.query_one("#question", Static).update(question.prompt)
+        self._update_choices()
+        self._update_bars()
+
+    def _update_choices(self) -> None:
+        question = self.current
+        text = Text()
+        if question is None:
+            return
+        if question.kind == "likert":
+            text.append(f"{question.emotion_a:>12}  ", style="bold")
+            for point in range(1, LIKERT_POINTS + 1):
+                style = "bold reverse rgb(231,111,81)" if self.rating == point else "bold"
+                text.append(f" {point} ", style=style)
+                text.append("  ")
+            text.append(f" {question.emotion_b}", style="bold")
+            text.append("\n")
+            text.append(
+                f"1 = clearly {question.emotion_a} · 4 = equal / unsure · "
+                f"{LIKERT_POINTS} = clearly {question.emotion_b}",
+                style="dim",
+            )
+            text.append("\nEnter confirms", style="dim")
+        else:
+            for number, emotion in enumerate(question.emotions, start=1):
+                rank = self.picked.index(emotion) + 1 if emotion in self.picked else 0
+                marker = {1: "1st ", 2: "2nd "}.get(rank, "")
+                style = "bold reverse rgb(42,157,143)" if rank else "bold"
+                text.append(f" {number} {marker}{emotion} ", style=style)
+                text.append("  ")
+            need = question.needed_choices
+            text.append("\n")
+            if len(self.picked) < need:
+                which = "shown most" if not self.picked else "second most"
+                text.append(f"press the number of the emotion {which}", style="dim")
+            else:
+                text.append("Enter confirms · Backspace changes", style="dim")
+        self.query_one("#choices", Static).update(text)
+
+    def _update_bars(self) -> None:
+        minutes, seconds = divmod(int(time.monotonic() - self.started), 60)
+        question = self.current
+        title = Text()
+        title.append("vad evaluate", style="bold")
+        title.append(f"  ·  {self.evaluator}  ·  ")
+        if question is not None:
+            title.append(f"question {self.index + 1} of {len(self.questions)}", style="bold")
+            title.append(f"  ·  motion {self.motion_numbers[question.uid]} of {len(self.motion_numbers)}")
+        title.append(f"  ·  {minutes:02d}:{seconds:02d}  ·  ")
+        title.append(f"✓ {len(self.answer_log.answers)} answers saved", style="green")
+        self.query_one("#title", Static).update(title)
+        self.query_one("#playback", Static).update(playback_text(self.view, self.size.width))
+
+    def _status(self, message: str, error: bool = False) -> None:
+        self.query_one("#status", Static).update(Text(message, style="bold red" if error else ""))
+
+    # ------------------------------------------------------------------------------ answering
+    def action_pick(self, number: int) -> None:
+        question = self.current
+        if question is None:
+            return
+        if question.kind == "likert":
+            if number > LIKERT_POINTS:
+                self._status(f"ratings go from 1 to {LIKERT_POINTS}", error=True)
+                return
+            self.rating = number
+        else:
+            if number > len(question.emotions):
+                self._status(f"choose from 1 to {len(question.emotions)}", error=True)
+                return
+            emotion = question.emotions[number - 1]
+            if len(self.picked) >= question.needed_choices:
+                self.picked = []
+            if emotion in self.picked:
+                self._status("pick a different emotion for the second place", error=True)
+                return
+            self.picked.append(emotion)
+        self._status("")
+        self._update_choices()
+
+    def action_clear(self) -> None:
+        if self.picked:
+            self.picked.pop()
+        self.rating = None
+        self._update_choices()
+
+    def action_confirm(self) -> None:
+        question = self.current
+        if question is None:
+            return
+        seconds = time.monotonic() - self.asked_at
+        try:
+            if question.kind == "likert":
+                if self.rating is None:
+                    raise InvalidInputError(f"press a number from 1 to {LIKERT_POINTS} first")
+                answer = likert_answer(question, self.rating, evaluator=self.evaluator, seconds=seconds)
+            else:
+                answer = choice_answer(question, self.picked, evaluator=self.evaluator, seconds=seconds)
+        except InvalidInputError as error:
+            self._status(str(error), error=True)
+            return
+        self.answer_log.append(answer)
+        self.index += 1
+        following = self.current
+        self._status("saved")
+        self._show(following is None or following.uid != question.uid)
+
+    # ------------------------------------------------------------------------------ playback
+    def action_toggle_play(self) -> None:
+        self.view.toggle()
+
+    def action_replay(self) -> None:
+        self.view.replay()
+
+    def action_speed(self, step: int) -> None:
+        self.view.faster(step)
+
+    def action_step(self, frames: int) -> None:
+        self.view.step(frames)
+
+    def action_help(self) -> None:
+        self.push_screen(HelpScreen(EVAL_HELP))
+
+    async def action_quit(self) -> None:
+        self.exit()

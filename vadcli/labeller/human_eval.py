@@ -1,0 +1,432 @@
+"""Human evaluation (SPEC §6): a person answers the Likert and top-1 / top-2 questions.
+
+``HumanEvaluator`` implements the evaluator protocol of ``vadcli.evaluation`` —
+``likert(trajectory, emotion_a, emotion_b) -> float`` (1..7, "is this more B than A?") and
+``choose(trajectory, emotions) -> list[str]`` (ranked: the emotion shown most first, then the second;
+the rest follow in the order given) — in the textual app or in plain mode.
+
+Random order: ``ask_all(questions)`` asks a whole evaluation up front, its trajectories shuffled with
+the evaluator's seed (each trajectory's Likert question, then its choice question, while its motion
+plays), and the protocol calls that follow are answered from those answers. A protocol call whose
+question was not asked up front is asked on its own.
+
+Nothing is lost: every answer is appended to ``answers_path`` (JSON lines, flushed and fsynced) as
+soon as it is given; a later run with the same file reuses the answers it holds and asks the rest.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, TextIO
+
+from vadcli.errors import Interrupted, InvalidInputError, SessionFileError
+from vadcli.session.model import now_iso, trajectory_uid
+from vadcli.types import Trajectory
+
+LIKERT_POINTS = 7
+
+
+@dataclass(frozen=True)
+class Question:
+    """One question about one trajectory.
+
+    likert: "Is this motion more ``emotion_b`` than ``emotion_a``?", 1 (clearly A) .. 7 (clearly B).
+    choose: which of ``emotions`` the motion shows most, and second most.
+    """
+
+    kind: Literal["likert", "choose"]
+    trajectory: Trajectory = field(compare=False, repr=False)
+    uid: str = ""
+    emotion_a: str = ""
+    emotion_b: str = ""
+    emotions: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        if not self.uid:
+            object.__setattr__(self, "uid", trajectory_uid(self.trajectory))
+        if self.kind == "likert" and not (self.emotion_a and self.emotion_b):
+            raise InvalidInputError("a Likert question needs two emotions")
+        if self.kind == "choose" and len(self.emotions) < 2:
+            raise InvalidInputError("a choice question needs at least two emotions")
+
+    @classmethod
+    def likert(cls, trajectory: Trajectory, emotion_a: str, emotion_b: str, uid: str = "") -> Question:
+        return cls("likert", trajectory, uid=uid, emotion_a=emotion_a, emotion_b=emotion_b)
+
+    @classmethod
+    def choose(cls, trajectory: Trajectory, emotions: Sequence[str], uid: str = "") -> Question:
+        return cls("choose", trajectory, uid=uid, emotions=tuple(emotions))
+
+    @property
+    def key(self) -> str:
+        if self.kind == "likert":
+            return f"likert:{self.uid}:{self.emotion_a}>{self.emotion_b}"
+        return f"choose:{self.uid}:{','.join(self.emotions)}"
+
+    @property
+    def prompt(self) -> str:
+        if self.kind == "likert":
+            return f"Is this motion more {self.emotion_b.upper()} than {self.emotion_a.upper()}?"
+        return "Which emotion does this motion show most? And second most?"
+
+    @property
+    def needed_choices(self) -> int:
+        """How many emotions the person picks (the last one of two is implied)."""
+        return 1 if len(self.emotions) <= 2 else 2
+
+
+@dataclass(frozen=True)
+class Answer:
+    key: str
+    rating: int | None = None
+    ranking: tuple[str, ...] = ()
+    evaluator: str = "human"
+    time: str = field(default_factory=now_iso)
+    seconds: float = float("nan")
+    """How long the person took (from the question appearing to the answer)."""
+
+    def to_json(self) -> str:
+        return json.dumps(
+            {
+                "key": self.key,
+                "rating": self.rating,
+                "ranking": list(self.ranking),
+                "evaluator": self.evaluator,
+                "time": self.time,
+                "seconds": None if self.seconds != self.seconds else round(self.seconds, 3),
+            }
+        )
+
+    @classmethod
+    def from_json(cls, text: str) -> Answer:
+        data = json.loads(text)
+        return cls(
+            key=str(data["key"]),
+            rating=None if data.get("rating") is None else int(data["rating"]),
+            ranking=tuple(str(e) for e in data.get("ranking", [])),
+            evaluator=str(data.get("evaluator", "human")),
+            time=str(data.get("time", "")),
+            seconds=float("nan") if data.get("seconds") is None else float(data["seconds"]),
+        )
+
+
+def complete_ranking(picked: Sequence[str], emotions: Sequence[str]) -> tuple[str, ...]:
+    """The picked emotions first, then the others in the given order."""
+    return (*picked, *(e for e in emotions if e not in picked))
+
+
+def likert_answer(question: Question, rating: int, *, evaluator: str, seconds: float) -> Answer:
+    if not 1 <= rating <= LIKERT_POINTS:
+        raise InvalidInputError(f"a rating is a whole number from 1 to {LIKERT_POINTS}, got {rating}")
+    return Answer(question.key, rating=rating, evaluator=evaluator, seconds=seconds)
+
+
+def choice_answer(question: Question, picked: Sequence[str], *, evaluator: str, seconds: float) -> Answer:
+    if len(set(picked)) != len(picked) or not set(picked) <= set(question.emotions):
+        raise InvalidInputError(f"pick different emotions among {', '.join(question.emotions)}")
+    if len(picked) < question.needed_choices:
+        raise InvalidInputError(f"pick {question.needed_choices} emotions: the one shown most, then the next")
+    return Answer(
+        question.key,
+        ranking=complete_ranking(picked, question.emotions),
+        evaluator=evaluator,
+        seconds=seconds,
+    )
+
+
+class AnswerLog:
+    """Answers as JSON lines; each new one is appended, flushed and fsynced at once."""
+
+    def __init__(self, path: Path | None) -> None:
+        self.path = path
+        self.answers: dict[str, Answer] = {}
+        if path is not None and path.exists():
+            lines = path.read_text(encoding="utf-8").splitlines()
+            for number, line in enumerate(lines, start=1):
+                if not line.strip():
+                    continue
+                try:
+                    answer = Answer.from_json(line)
+                except (json.JSONDecodeError, KeyError, TypeError, ValueError):
+                    if number == len(lines):
+                        continue  # the last line, cut by a crash while it was written
+                    raise SessionFileError(f"{path}: line {number}: not an answer record") from None
+                self.answers[answer.key] = answer
+
+    def __contains__(self, key: object) -> bool:
+        return key in self.answers
+
+    def get(self, key: str) -> Answer | None:
+        return self.answers.get(key)
+
+    def append(self, answer: Answer) -> None:
+        self.answers[answer.key] = answer
+        if self.path is None:
+            return
+        with self.path.open("a", encoding="utf-8") as stream:
+            stream.write(answer.to_json() + "\n")
+            stream.flush()
+            os.fsync(stream.fileno())
+
+
+def random_order(questions: Sequence[Question], rng: random.Random) -> list[Question]:
+    """Trajectories in random order; each trajectory's questions together, in their given order."""
+    groups: dict[str, list[Question]] = {}
+    for question in questions:
+        groups.setdefault(question.uid, []).append(question)
+    order = list(groups)
+    rng.shuffle(order)
+    return [question for uid in order for question in groups[uid]]
+
+
+def evaluation_questions(
+    items: Sequence[tuple[Trajectory, str]], emotions: Sequence[str], uids: Sequence[str] | None = None
+) -> list[Question]:
+    """The questions of SPEC §6 for trajectories optimised for evaluation emotions.
+
+    ``items``: (trajectory, the emotion it was made for); ``emotions``: the N evaluation emotions in
+    order, consecutive ones forming the opposite pairs (A, B). Each trajectory gets the Likert question
+    of its pair and the choice question over all N.
+    """
+    pairs = {}
+    for index in range(0, len(emotions) - 1, 2):
+        pairs[emotions[index]] = (emotions[index], emotions[index + 1])
+        pairs[emotions[index + 1]] = (emotions[index], emotions[index + 1])
+    questions = []
+    for index, (trajectory, emotion) in enumerate(items):
+        if emotion not in pairs:
+            raise InvalidInputError(
+                f"{emotion!r} is not one of the evaluation emotions {', '.join(emotions)}"
+            )
+        uid = uids[index] if uids is not None else ""
+        a, b = pairs[emotion]
+        questions.append(Question.likert(trajectory, a, b, uid=uid))
+        questions.append(Question.choose(trajectory, emotions, uid=uid))
+    return questions
+
+
+Asker = Callable[[Sequence[Question], AnswerLog], None]
+"""Asks every question not yet in the log, appending each answer as it is given."""
+
+
+class HumanEvaluator:
+    """A person as the evaluator of ``vad evaluate`` (textual app, or plain lines with ``plain=True``)."""
+
+    def __init__(
+        self,
+        *,
+        plain: bool = False,
+        stdin: TextIO | None = None,
+        stdout: TextIO | None = None,
+        answers_path: str | Path | None = None,
+        evaluator: str = "human",
+        seed: int = 0,
+        motion: str = "gif",
+        motion_dir: Path | None = None,
+        asker: Asker | None = None,
+    ) -> None:
+        self.evaluator = evaluator
+        self.rng = random.Random(seed)
+        self.log = AnswerLog(Path(answers_path) if answers_path is not None else None)
+        self.stdin = stdin or sys.stdin
+        self.stdout = stdout or sys.stdout
+        if asker is not None:
+            self._asker = asker
+        elif plain or not _terminals(self.stdin, self.stdout):
+            self._asker = self._plain_asker(motion, motion_dir)
+        else:
+            self._asker = self._app_asker()
+
+    # ------------------------------------------------------------------------------ protocol
+    def likert(self, trajectory: Trajectory, emotion_a: str, emotion_b: str) -> float:
+        answer = self._answer(Question.likert(trajectory, emotion_a, emotion_b))
+        assert answer.rating is not None
+        return float(answer.rating)
+
+    def choose(self, trajectory: Trajectory, emotions: Sequence[str]) -> list[str]:
+        question = Question.choose(trajectory, emotions)
+        return list(self._answer(question).ranking)
+
+    def ask_all(self, questions: Sequence[Question]) -> dict[str, Answer]:
+        """Ask every question not answered yet, trajectories in random order; all answers by key."""
+        self._ask(random_order(questions, self.rng))
+        return {q.key: self.log.answers[q.key] for q in questions}
+
+    @property
+    def answers(self) -> dict[str, Answer]:
+        return dict(self.log.answers)
+
+    # ------------------------------------------------------------------------------ asking
+    def _answer(self, question: Question) -> Answer:
+        found = self.log.get(question.key)
+        if found is None:
+            self._ask([question])
+            found = self.log.get(question.key)
+            assert found is not None
+        return found
+
+    def _ask(self, questions: Sequence[Question]) -> None:
+        todo = [q for q in questions if q.key not in self.log]
+        if todo:
+            self._asker(todo, self.log)
+        missing = [q for q in questions if q.key not in self.log]
+        if missing:
+            where = f"; answers so far are in {self.log.path}, run again to go on" if self.log.path else ""
+            raise Interrupted(
+                f"evaluation stopped with {len(missing)} of {len(questions)} questions unanswered{where}"
+            )
+
+    def _plain_asker(self, motion: str, motion_dir: Path | None) -> Asker:
+        def ask(questions: Sequence[Question], log: AnswerLog) -> None:
+            run_plain_evaluation(
+                questions,
+                log,
+                evaluator=self.evaluator,
+                stdin=self.stdin,
+                stdout=self.stdout,
+                motion=motion,
+                motion_dir=motion_dir,
+            )
+
+        return ask
+
+    def _app_asker(self) -> Asker:
+        def ask(questions: Sequence[Question], log: AnswerLog) -> None:
+            from vadcli.labeller.eval_app import EvaluationApp
+
+            EvaluationApp(questions, log, evaluator=self.evaluator).run()
+
+        return ask
+
+
+def _terminals(stdin: TextIO, stdout: TextIO) -> bool:
+    from vadcli.labeller.entry import full_screen_possible
+
+    return full_screen_possible(stdin, stdout)
+
+
+# ---------------------------------------------------------------------------------- plain mode
+def parse_choices(text: str, emotions: Sequence[str]) -> list[str]:
+    """``"2 4"``, ``"2,4"``, ``"joy fear"`` or ``"24"`` (digits) -> the named emotions, in order."""
+    parts = [p for p in text.replace(",", " ").split() if p]
+    if len(parts) == 1 and parts[0].isdigit() and len(parts[0]) > 1 and len(emotions) < 10:
+        parts = list(parts[0])
+    picked = []
+    lowered = {e.lower(): e for e in emotions}
+    for part in parts:
+        if part.isdigit():
+            number = int(part)
+            if not 1 <= number <= len(emotions):
+                raise InvalidInputError(f"choose numbers from 1 to {len(emotions)}, got {number}")
+            picked.append(emotions[number - 1])
+        elif part.lower() in lowered:
+            picked.append(lowered[part.lower()])
+        else:
+            raise InvalidInputError(f"{part!r} is not one of {', '.join(emotions)}")
+    return picked
+
+
+def run_plain_evaluation(
+    questions: Sequence[Question],
+    log: AnswerLog,
+    *,
+    evaluator: str,
+    stdin: TextIO,
+    stdout: TextIO,
+    motion: str = "gif",
+    motion_dir: Path | None = None,
+) -> None:
+    """Ask each question on a line; stops quietly at ``q`` or the end of input."""
+    from vadcli.labeller.plain import MotionFiles
+
+    motions = MotionFiles(motion, motion_dir)
+
+    def say(text: str = "") -> None:
+        stdout.write(text + "\n")
+        stdout.flush()
+
+    def ask(prompt: str) -> str | None:
+        stdout.write(prompt)
+        stdout.flush()
+        line = stdin.readline()
+        return None if not line else line.strip()
+
+    say(f"vad evaluate: {len(questions)} questions for {evaluator}; q quits (answers are kept)")
+    shown = ""
+    numbers: dict[str, int] = {}
+    try:
+        for index, question in enumerate(questions, start=1):
+            if question.uid != shown:
+                shown = question.uid
+                numbers.setdefault(question.uid, len(numbers) + 1)
+                say(f"\nmotion {numbers[question.uid]} · question {index} of {len(questions)}")
+                future = motions.request(_Item(question.uid, question.trajectory), numbers[question.uid])
+                if future is not None:
+                    say(f"  motion: {future.result()}")
+            start = time.monotonic()
+            while True:
+                if question.kind == "likert":
+                    say(
+                        f"{question.prompt}  1 = clearly {question.emotion_a} … 4 = equal / unsure … "
+                        f"7 = clearly {question.emotion_b}"
+                    )
+                    line = ask("rating 1-7 > ")
+                    if line is None or line.lower() in ("q", "quit"):
+                        return
+                    if not (line.isdigit() and 1 <= int(line) <= LIKERT_POINTS):
+                        say(f"  answer a whole number from 1 to {LIKERT_POINTS}")
+                        continue
+                    log.append(
+                        likert_answer(
+                            question, int(line), evaluator=evaluator, seconds=time.monotonic() - start
+                        )
+                    )
+                    break
+                listing = "  ".join(f"{n} {e}" for n, e in enumerate(question.emotions, start=1))
+                say(f"{question.prompt}  {listing}")
+                hint = "most" if question.needed_choices == 1 else "most, then second most (e.g. 2 4)"
+                line = ask(f"{hint} > ")
+                if line is None or line.lower() in ("q", "quit"):
+                    return
+                try:
+                    picked = parse_choices(line, question.emotions)
+                    answer = choice_answer(
+                        question,
+                        picked[: question.needed_choices],
+                        evaluator=evaluator,
+                        seconds=time.monotonic() - start,
+                    )
+                except InvalidInputError as error:
+                    say(f"  {error}")
+                    continue
+                log.append(answer)
+                break
+        say(f"\nall {len(questions)} questions answered")
+    finally:
+        motions.close()
+
+
+@dataclass(frozen=True)
+class _Item:
+    """What ``MotionFiles`` needs of a stored trajectory: its uid and motion."""
+
+    uid: str
+    trajectory: Trajectory
+
+
+def describe(answers: dict[str, Answer]) -> dict[str, Any]:
+    """A small JSON summary of a set of answers (counts and median response time)."""
+    seconds = sorted(a.seconds for a in answers.values() if a.seconds == a.seconds)
+    return {
+        "answers": len(answers),
+        "likert": sum(1 for a in answers.values() if a.rating is not None),
+        "choices": sum(1 for a in answers.values() if a.ranking),
+        "median_seconds": seconds[len(seconds) // 2] if seconds else None,
+    }
