@@ -19,8 +19,9 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/vad demo --out demo-output
 
+# Under CI (CI=true) the slow end-to-end tests run too; locally `make test` stays fast.
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q $(if $(CI),-m "",)
 
 test-all: $(STAMP)
 	$(BIN)/python -m pytest -q -m ""

@@ -388,19 +388,33 @@ def _final_table(rows: list[dict[str, Any]], title: str) -> Any:
     from vadcli.experiment_plot import METHOD_LABELS
 
     table = Table(title=title, title_justify="left")
-    for column in ("N", "method", "queries", "seeds", "Quality", "Top-1", "Top-2", "reached", "chance"):
+    for column in ("N", "method", "Quality", "Top-1", "Top-2", "reached"):
         table.add_column(column, justify="left" if column == "method" else "right")
-    for row in sorted(rows, key=lambda r: (r["emotions"], list(METHOD_LABELS).index(r["method"]))):
+    ordered = sorted(rows, key=lambda r: (r["emotions"], list(METHOD_LABELS).index(r["method"])))
+    for index, row in enumerate(ordered):
         table.add_row(
             str(row["emotions"]),
             METHOD_LABELS.get(row["method"], row["method"]),
-            str(row["queries"]),
-            str(row["seeds"]),
             _format(row.get("quality"), row.get("quality_se")),
             _format(row.get("top1"), row.get("top1_se")),
             _format(row.get("top2"), row.get("top2_se")),
             _format(row.get("success_rate"), None),
-            f"{row['quality_chance']:.0f} / {row['top1_chance']:.2f} / {row['top2_chance']:.2f}",
         )
-    table.caption = "mean ± standard error over seeds; chance: Quality / Top-1 / Top-2"
+        last_of_n = index == len(ordered) - 1 or ordered[index + 1]["emotions"] != row["emotions"]
+        if last_of_n:
+            table.add_row(
+                "",
+                "[dim]chance[/dim]",
+                f"[dim]{row['quality_chance']:.2f}[/dim]",
+                f"[dim]{row['top1_chance']:.2f}[/dim]",
+                f"[dim]{row['top2_chance']:.2f}[/dim]",
+                "",
+                end_section=index < len(ordered) - 1,
+            )
+    queries = sorted({row["queries"] for row in rows})
+    seeds = sorted({row["seeds"] for row in rows})
+    table.caption = (
+        f"after {'/'.join(map(str, queries))} queries; mean ± standard error over "
+        f"{'/'.join(map(str, seeds))} seeds; reached: fraction of trajectories that reach the goal"
+    )
     return table

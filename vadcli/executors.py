@@ -20,7 +20,7 @@ from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any, Protocol
 
-from vadcli.errors import InvalidOptionError, PreconditionError
+from vadcli.errors import InvalidOptionError, PreconditionError, VadError
 
 Job = dict[str, Any]
 JobFunction = Callable[[Job], Job]
@@ -84,6 +84,7 @@ class ProcessExecutor:
     def map_unordered(self, function: JobFunction, jobs: Sequence[Job]) -> Iterator[tuple[int, Job]]:
         import multiprocessing
         from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+        from concurrent.futures.process import BrokenProcessPool
 
         if not jobs:
             return
@@ -98,7 +99,14 @@ class ProcessExecutor:
                 done, _ = wait(pending, return_when=FIRST_COMPLETED)
                 for future in done:
                     index = pending.pop(future)
-                    yield index, future.result()
+                    try:
+                        result = future.result()
+                    except BrokenProcessPool:
+                        raise VadError(
+                            "a worker process died (out of memory or killed); the runs finished so far "
+                            "are kept, run the same command again to resume"
+                        ) from None
+                    yield index, result
         finally:
             for future in pending:
                 future.cancel()

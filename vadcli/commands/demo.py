@@ -51,8 +51,9 @@ def held_out_set(robot_name: str, count: int, seed: int, report: Reporter) -> Se
     batch_index = 0
     while made < count:
         size = min(per_batch, count - made)
-        options = query.QueryOptions(robot=robot_name, batch=size, strategy="uniform", seed=seed + 10_000,
-                                     round=100 + batch_index)
+        options = query.QueryOptions(
+            robot=robot_name, batch=size, strategy="uniform", seed=seed + 10_000, round=100 + batch_index
+        )
         net = untrained_model(robot, seed + 20_000 + batch_index)
         part = query.run([], options, model=net, report=report)
         session = session.with_trajectories(part.trajectories)
@@ -130,14 +131,23 @@ def run(options: DemoOptions, *, report: Reporter = NULL_REPORTER) -> dict[str, 
     timings["generate"] = time.perf_counter() - t0
     _save(generated, out / "generated.h5")
     rows = _emotion_rows(generated.trajectories, robot, out, report)
-    perceived = {name: np.mean([r["perceived"] for r in rows if r["emotion"] == name], axis=0) for name in EVALUATION_EMOTIONS}
+    perceived = {
+        name: np.mean([r["perceived"] for r in rows if r["emotion"] == name], axis=0)
+        for name in EVALUATION_EMOTIONS
+    }
     pairs = []
     for low_name, high_name in EVALUATION_PAIRS:
         low, high = EVALUATION_EMOTIONS[low_name].as_array(), EVALUATION_EMOTIONS[high_name].as_array()
         s_low = pair_side_score(perceived[low_name], low, high)
         s_high = pair_side_score(perceived[high_name], low, high)
-        pairs.append({"pair": f"{low_name} / {high_name}", "score_low": s_low, "score_high": s_high,
-                      "correct": s_low < 0.5 < s_high})
+        pairs.append(
+            {
+                "pair": f"{low_name} / {high_name}",
+                "score_low": s_low,
+                "score_high": s_high,
+                "correct": s_low < 0.5 < s_high,
+            }
+        )
     table = Table(title="What the simulated human perceives (mean over tasks)", title_justify="left")
     for column in ("emotion", "target V A D", "perceived V A D", "reached (plan / pymunk)", "GIF"):
         table.add_column(column)
@@ -155,13 +165,18 @@ def run(options: DemoOptions, *, report: Reporter = NULL_REPORTER) -> dict[str, 
     for column in ("pair", "A-trajectories", "B-trajectories", "correct side"):
         pair_table.add_column(column)
     for p in pairs:
-        pair_table.add_row(p["pair"], f"{p['score_low']:.2f}", f"{p['score_high']:.2f}", "yes" if p["correct"] else "NO")
+        pair_table.add_row(
+            p["pair"], f"{p['score_low']:.2f}", f"{p['score_high']:.2f}", "yes" if p["correct"] else "NO"
+        )
     report.show(pair_table)
     total = time.perf_counter() - started
     summary = {
         "options": {k: str(v) for k, v in options.__dict__.items()},
         "held_out_mse": errors,
-        "emotions": [{k: v for k, v in r.items() if k != "perceived"} | {"perceived": list(r["perceived"])} for r in rows],
+        "emotions": [
+            {k: v for k, v in r.items() if k != "perceived"} | {"perceived": list(r["perceived"])}
+            for r in rows
+        ],
         "pairs": pairs,
         "timings_s": timings | {"total": total},
     }
@@ -174,9 +189,7 @@ def run(options: DemoOptions, *, report: Reporter = NULL_REPORTER) -> dict[str, 
     return summary
 
 
-def _emotion_rows(
-    items: Any, robot: Any, out: Path, report: Reporter
-) -> list[dict[str, Any]]:
+def _emotion_rows(items: Any, robot: Any, out: Path, report: Reporter) -> list[dict[str, Any]]:
     from vadcli.exports import write_gif_for, write_strip_for
 
     rows = []
@@ -193,7 +206,9 @@ def _emotion_rows(
         gif = ""
         if item.target_name not in seen:
             seen.add(item.target_name)
-            caption = f"{item.target_name}: sees V{perceived[0]:+.2f} A{perceived[1]:+.2f} D{perceived[2]:+.2f}"
+            caption = (
+                f"{item.target_name}: sees V{perceived[0]:+.2f} A{perceived[1]:+.2f} D{perceived[2]:+.2f}"
+            )
             gif = f"{item.target_name}.gif"
             write_gif_for(robot.spec.name, traj, out / gif, caption=caption)
             write_strip_for(robot.spec.name, traj, out / f"{item.target_name}.png", caption=caption)

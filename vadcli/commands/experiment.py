@@ -121,14 +121,16 @@ class ExperimentConfig:
             raise InvalidOptionError("a sweep needs at least one method, one N and one seed")
 
     def runs(self) -> list[RunSpec]:
-        """Every run, heaviest first (N descending) so that the pool stays busy to the end."""
+        """Every run, seed by seed (an interrupted sweep holds whole seeds), heaviest first within a seed
+        (so that the pool stays busy to the end)."""
         specs = [
             RunSpec(method, count, seed, self.settings)
-            for count in sorted(set(self.emotion_counts), reverse=True)
-            for method in dict.fromkeys(self.methods)
             for seed in dict.fromkeys(self.seeds)
+            for count in dict.fromkeys(self.emotion_counts)
+            for method in dict.fromkeys(self.methods)
         ]
-        return specs
+        position = {seed: i for i, seed in enumerate(dict.fromkeys(self.seeds))}
+        return sorted(specs, key=lambda spec: (position[spec.seed], -spec.weight))
 
 
 @dataclass(frozen=True)
@@ -614,6 +616,14 @@ def read_results(path: str | Path) -> ResultsFile:
     return ResultsFile(settings=settings, results=results, sweeps=sweeps, created_at=created)
 
 
+def _publish(temp_name: str, target: Path) -> None:
+    """Give the finished temp file the permissions of a newly created file, then rename it."""
+    mask = os.umask(0)
+    os.umask(mask)
+    os.chmod(temp_name, 0o666 & ~mask)
+    os.replace(temp_name, target)
+
+
 def write_results(path: str | Path, contents: ResultsFile) -> None:
     """Write the whole results file atomically (temp file + rename); the CSV goes next to it."""
     import h5py
@@ -647,7 +657,7 @@ def write_results(path: str | Path, contents: ResultsFile) -> None:
                     values = [np.nan if v is None else v for v in result["metrics"][metric]]
                     group.create_dataset(metric, data=np.asarray(values, dtype=np.float64))
                 group.create_dataset("result", data=json.dumps(result), dtype=text)
-        os.replace(temp_name, target)
+        _publish(temp_name, target)
     except OSError as error:
         reason = "disk full" if error.errno == errno.ENOSPC else (error.strerror or str(error))
         raise OutputError(f"{target}: cannot write ({reason}); nothing was changed") from None
@@ -703,7 +713,7 @@ def write_csv(path: str | Path, results: Iterable[Mapping[str, Any]]) -> None:
     try:
         with os.fdopen(descriptor, "w", encoding="utf-8") as handle:
             handle.write(buffer.getvalue())
-        os.replace(temp_name, target)
+        _publish(temp_name, target)
     except OSError as error:
         raise OutputError(f"{target}: cannot write ({error.strerror or error})") from None
     finally:

@@ -110,6 +110,7 @@ class LabellerApp(App[None]):
         self.first_paints_ms: list[float] = []
         """Accept/skip/back/undo key -> first line of the next animation drawn."""
         self._pending: tuple[str, int, int] | None = None
+        self._bars = ("", "")
 
     # ------------------------------------------------------------------------------ layout
     def compose(self) -> ComposeResult:
@@ -253,8 +254,11 @@ class LabellerApp(App[None]):
             title.append("saving…", style="yellow")
         else:
             title.append(f"✓ {store.saved_labels} saved", style="green")
-        self.query_one("#title", Static).update(title)
-        self.query_one("#playback", Static).update(playback_text(self.view, self.size.width))
+        playback = playback_text(self.view, self.size.width)
+        if (title.plain, playback.plain) != self._bars:  # redraw only what changed
+            self._bars = (title.plain, playback.plain)
+            self.query_one("#title", Static).update(title)
+            self.query_one("#playback", Static).update(playback)
 
     def on_vad_slider_changed(self, event: VadSlider.Changed) -> None:
         self._update_bars()

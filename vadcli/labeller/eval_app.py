@@ -69,6 +69,7 @@ class EvaluationApp(App[None]):
         self.started = time.monotonic()
         self.asked_at = time.monotonic()
         self.motion_numbers: dict[str, int] = {}
+        self._bars = ("", "")
         for question in self.questions:
             self.motion_numbers.setdefault(question.uid, len(self.motion_numbers) + 1)
 
@@ -163,8 +164,11 @@ class EvaluationApp(App[None]):
             title.append(f"  ·  motion {self.motion_numbers[question.uid]} of {len(self.motion_numbers)}")
         title.append(f"  ·  {minutes:02d}:{seconds:02d}  ·  ")
         title.append(f"✓ {len(self.answer_log.answers)} answers saved", style="green")
-        self.query_one("#title", Static).update(title)
-        self.query_one("#playback", Static).update(playback_text(self.view, self.size.width))
+        playback = playback_text(self.view, self.size.width)
+        if (title.plain, playback.plain) != self._bars:  # redraw only what changed
+            self._bars = (title.plain, playback.plain)
+            self.query_one("#title", Static).update(title)
+            self.query_one("#playback", Static).update(playback)
 
     def _status(self, message: str, error: bool = False) -> None:
         self.query_one("#status", Static).update(Text(message, style="bold red" if error else ""))

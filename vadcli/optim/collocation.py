@@ -188,7 +188,9 @@ def _network_terms(
     extra.append(mean - ca.sum2(hidden) / steps)
     extra.append(sum_exp - ca.sum2(ca.exp(hidden - ca.repmat(shift, 1, steps))))
     pooled = ca.vertcat(mean, shift + ca.log(sum_exp))
-    style = casadi_net.cost_from_output(architecture, casadi_net.output_from_pool(architecture, pooled, w), target)
+    style = casadi_net.cost_from_output(
+        architecture, casadi_net.output_from_pool(architecture, pooled, w), target
+    )
     return lifted, shift, extra, style
 
 
@@ -219,7 +221,9 @@ def _blockwise_derivatives(
     full = ca.hessian(base_terms, decision)[0]
     hessian = full if hessian is None else full + hessian
     return {
-        "jac_g": ca.Function("nlp_jac_g", [decision, parameters], [g, jacobian], ["x", "p"], ["g", "jac_g_x"]),
+        "jac_g": ca.Function(
+            "nlp_jac_g", [decision, parameters], [g, jacobian], ["x", "p"], ["g", "jac_g_x"]
+        ),
         "hess_lag": ca.Function(
             "nlp_hess_l",
             [decision, parameters, lam_f, lam_g],
@@ -266,7 +270,9 @@ class CollocationProblem:
         self.lifting = options.lifting if architecture is not None else "none"
         if architecture is not None:
             features = robot.casadi_features(states, dt)
-            lifted, shift, extra, style = _network_terms(self.lifting, architecture, features, weights, target)
+            lifted, shift, extra, style = _network_terms(
+                self.lifting, architecture, features, weights, target
+            )
             blocks_eq += extra
             objective = objective + alpha * style
 
@@ -281,7 +287,9 @@ class CollocationProblem:
         nlp = {"x": decision, "p": parameters, "f": objective, "g": g}
         solver_options = _ipopt_options(options, stage)
         if len(blocks_eq) > 1:
-            solver_options.update(_blockwise_derivatives(decision, parameters, objective, blocks_eq, blocks_le))
+            solver_options.update(
+                _blockwise_derivatives(decision, parameters, objective, blocks_eq, blocks_le)
+            )
         self.solver = ca.nlpsol(f"cassie_{stage}_{steps}", "ipopt", nlp, solver_options)
         self.lbg = np.concatenate(
             [np.zeros(self.n_equalities), np.full(self.n_constraints - self.n_equalities, -np.inf)]
@@ -294,7 +302,9 @@ class CollocationProblem:
         if architecture is not None:
             features_in = ca.SX.sym("features", steps, architecture.feature_dim)
             w = casadi_net.unflatten_weights(architecture, weights)
-            activation = ca.mtimes(w["waypoint.weight"], features_in.T) + ca.repmat(w["waypoint.bias"], 1, steps)
+            activation = ca.mtimes(w["waypoint.weight"], features_in.T) + ca.repmat(
+                w["waypoint.bias"], 1, steps
+            )
             self.activation_function = ca.Function("activation", [features_in, weights], [activation])
         self.build_time_s = time.perf_counter() - start
 

@@ -160,7 +160,12 @@ class _Batch:
         return self.rollout(self.initial, controls, dt, self.active)
 
     def constraint_gradient(
-        self, states: torch.Tensor, g: torch.Tensor, controls: torch.Tensor, dt: torch.Tensor, probe: Any,
+        self,
+        states: torch.Tensor,
+        g: torch.Tensor,
+        controls: torch.Tensor,
+        dt: torch.Tensor,
+        probe: Any,
         loss: torch.Tensor,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """dg/d(controls), dg/d(dt). With a probe, only dg/ds_T is computed now (the rest comes in the
@@ -171,7 +176,9 @@ class _Batch:
             (cotangent,) = torch.autograd.grad(value.sum(), final)
             probe.final_cotangent = cotangent.numpy()
             return torch.zeros_like(controls), torch.zeros_like(dt)
-        grad_controls, grad_dt = torch.autograd.grad(g.sum(), [controls, dt], retain_graph=True, allow_unused=True)
+        grad_controls, grad_dt = torch.autograd.grad(
+            g.sum(), [controls, dt], retain_graph=True, allow_unused=True
+        )
         return (
             torch.zeros_like(controls) if grad_controls is None else grad_controls,
             torch.zeros_like(dt) if grad_dt is None else grad_dt,
@@ -298,7 +305,11 @@ def _default_rollout(robot: TorchRobot) -> tuple[Callable[..., torch.Tensor], Ca
         parameters = robot.parameters  # type: ignore[attr-defined]
 
         def rollout(
-            initial: torch.Tensor, controls: torch.Tensor, dt: torch.Tensor, active: torch.Tensor, probe: Any = None
+            initial: torch.Tensor,
+            controls: torch.Tensor,
+            dt: torch.Tensor,
+            active: torch.Tensor,
+            probe: Any = None,
         ) -> torch.Tensor:
             return fast_rollout(initial, controls, dt, active, parameters, probe)
 
@@ -328,7 +339,10 @@ def _optimise(
     variables = (controls / batch.scale(batch.dt(logit))).clone().requires_grad_(True)
     ell = logit.clone().requires_grad_(True)
     optimiser = torch.optim.Adam(
-        [{"params": [variables], "lr": options.learning_rate}, {"params": [ell], "lr": options.dt_learning_rate}]
+        [
+            {"params": [variables], "lr": options.learning_rate},
+            {"params": [ell], "lr": options.dt_learning_rate},
+        ]
     )
     best = torch.full((size,), math.inf, dtype=torch.float64)
     best_g = torch.full((size,), math.inf, dtype=torch.float64)
@@ -394,7 +408,9 @@ def _optimise(
             if bool(needs.any()):
                 direction = grad_g_controls * batch.projection_weights
                 curvature = (grad_g_controls * direction).sum((1, 2)).clamp(min=1e-12)
-                step = torch.where(needs, (predicted + options.success_margin) / curvature, torch.zeros_like(g))
+                step = torch.where(
+                    needs, (predicted + options.success_margin) / curvature, torch.zeros_like(g)
+                )
                 new_controls = new_controls - step[:, None, None] * direction
                 variables.copy_(new_controls / batch.scale(new_dt))
                 batch.clamp_(variables, new_dt)
