@@ -47,12 +47,21 @@ def bench_vacuumbot(repeats: int, console: Console) -> None:
     sessions, trained = teach(rounds=4, batch=20, seed=0, base_iterations=100, style_iterations=300)
     model = trained.model
     table = Table(title="VacuumBot (batch of 20 queries; release: ~7 s per trajectory on one core)")
-    for column in ("case", "median s", "p90 s", "runs", "s / trajectory", "vs release", "planned ok", "pymunk ok"):
+    for column in (
+        "case",
+        "median s",
+        "p90 s",
+        "runs",
+        "s / trajectory",
+        "vs release",
+        "planned ok",
+        "pymunk ok",
+    ):
         table.add_column(column, justify="right")
     for name, chosen_model in (("untrained model", None), ("trained (80 labels)", model)):
         outcomes: list[tuple[int, int]] = []
 
-        def once(chosen_model: Any = chosen_model) -> Any:
+        def once(chosen_model: Any = chosen_model, outcomes: list[tuple[int, int]] = outcomes) -> Any:
             options = query.QueryOptions(batch=20, strategy="uniform", seed=len(outcomes) + 11)
             result = query.run([], options, model=chosen_model)
             trajectories = [t.trajectory for t in result.trajectories]
@@ -67,9 +76,14 @@ def bench_vacuumbot(repeats: int, console: Console) -> None:
         executed = sum(e for _, e in outcomes)
         total = 20 * len(outcomes)
         table.add_row(
-            name, f"{median:.2f}", f"{p90(times):.2f}", str(repeats), f"{median / 20:.3f}",
+            name,
+            f"{median:.2f}",
+            f"{p90(times):.2f}",
+            str(repeats),
+            f"{median / 20:.3f}",
             f"{RELEASE_SECONDS_PER_TRAJECTORY * 20 / median:.0f}x faster",
-            f"{planned}/{total} ({100 * planned / total:.0f}%)", f"{executed}/{total} ({100 * executed / total:.0f}%)",
+            f"{planned}/{total} ({100 * planned / total:.0f}%)",
+            f"{executed}/{total} ({100 * executed / total:.0f}%)",
         )
     console.print(table)
 
@@ -77,10 +91,14 @@ def bench_vacuumbot(repeats: int, console: Console) -> None:
     for column in ("method", "median s", "p90 s", "runs", "iterations"):
         train_table.add_column(column, justify="right")
     for method in ("ours", "sep-all"):
-        times, result = timed(lambda method=method: train.run(sessions, train.TrainOptions(method=method)), repeats)
+        times, result = timed(
+            lambda method=method: train.run(sessions, train.TrainOptions(method=method)), repeats
+        )
         nets = result.model.training["networks"]
         iterations = "/".join(str(n["iterations"]) for n in nets.values())
-        train_table.add_row(method, f"{statistics.median(times):.2f}", f"{p90(times):.2f}", str(repeats), iterations)
+        train_table.add_row(
+            method, f"{statistics.median(times):.2f}", f"{p90(times):.2f}", str(repeats), iterations
+        )
     console.print(train_table)
 
     rollout_table = Table(title="One optimiser step's rollout + backward (batch 20, 1 thread)")
@@ -102,6 +120,7 @@ def bench_vacuumbot(repeats: int, console: Console) -> None:
         ("torch reference (VacuumBot.rollout)", robot.rollout),
         ("numpy adjoint (fast_rollout)", lambda *a: fast_rollout(*a, robot.parameters)),
     ):
+
         def step(function: Any = function) -> None:
             u = controls.clone().requires_grad_(True)
             function(initial, u, dt, active).sum().backward()
@@ -137,7 +156,9 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     console = Console()
-    console.print(f"machine: {platform.machine()}, {platform.processor() or 'cpu'}, torch {torch.__version__}, 1 thread")
+    console.print(
+        f"machine: {platform.machine()}, {platform.processor() or 'cpu'}, torch {torch.__version__}, 1 thread"
+    )
     if args.only in (None, "vacuumbot"):
         bench_vacuumbot(args.repeats, console)
     if args.only in (None, "cassie"):

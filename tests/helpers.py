@@ -26,7 +26,9 @@ def straight_trajectory(start: float = 100.0, dust: float = 700.0) -> StoredTraj
         torch.tensor([0.2], dtype=torch.float64),
         torch.ones(1, steps, dtype=torch.bool),
     )[0].numpy()
-    traj = Trajectory(task=task, states=states, controls=controls, dts=np.full(steps, 0.2), target=VAD(0.1, 0.2, 0.3))
+    traj = Trajectory(
+        task=task, states=states, controls=controls, dts=np.full(steps, 0.2), target=VAD(0.1, 0.2, 0.3)
+    )
     return StoredTrajectory(trajectory=traj, features=robot.features(traj), origin="query", round=0, seed=7)
 
 

@@ -18,7 +18,9 @@ from vadcli.session import schema as S
 FAST = ["--batch", "3", "--base-iterations", "10", "--style-iterations", "20"]
 
 
-def vad(*args: str, stdin: bytes | None = None, cwd: Path | None = None) -> subprocess.CompletedProcess[bytes]:
+def vad(
+    *args: str, stdin: bytes | None = None, cwd: Path | None = None
+) -> subprocess.CompletedProcess[bytes]:
     return subprocess.run(
         [sys.executable, "-m", "vadcli", *args], input=stdin, capture_output=True, cwd=cwd, timeout=300
     )
@@ -46,7 +48,12 @@ def test_help_is_instant_and_lists_the_commands() -> None:
     assert elapsed < 5.0
     # The CLI module imports nothing heavy.
     probe = subprocess.run(
-        [sys.executable, "-c", "import sys, vadcli.cli; print(sorted(m for m in ('torch','casadi','h5py','pymunk','transformers') if m in sys.modules))"],
+        [
+            sys.executable,
+            "-c",
+            "import sys, vadcli.cli; heavy = ('torch', 'casadi', 'h5py', 'pymunk', 'transformers'); "
+            "print(sorted(m for m in heavy if m in sys.modules))",
+        ],
         capture_output=True,
         text=True,
     )
@@ -66,15 +73,37 @@ def test_the_teaching_loop_runs_through_files_and_pipes(tmp_path: Path) -> None:
     model = read_session(tmp_path / "m.h5").model
     assert model is not None and model.training["labels"] == 3
     second = vad(
-        "query", *FAST, "--model", str(tmp_path / "m.h5"), "--labels", str(tmp_path / "l1.h5"),
-        "--strategy", "active", "-o", str(tmp_path / "q2.h5"),
+        "query",
+        *FAST,
+        "--model",
+        str(tmp_path / "m.h5"),
+        "--labels",
+        str(tmp_path / "l1.h5"),
+        "--strategy",
+        "active",
+        "-o",
+        str(tmp_path / "q2.h5"),
     )
     assert second.returncode == 0, second.stderr.decode()
     q2 = read_session(tmp_path / "q2.h5")
     assert {t.round for t in q2.trajectories} == {1}
     generated = vad(
-        "generate", "--model", str(tmp_path / "m.h5"), "--emotion", "joy", "--start", "100", "--dust", "600",
-        "--style-iterations", "20", "-o", str(tmp_path / "g.h5"), "--gif", str(tmp_path / "g.gif"), "--json",
+        "generate",
+        "--model",
+        str(tmp_path / "m.h5"),
+        "--emotion",
+        "joy",
+        "--start",
+        "100",
+        "--dust",
+        "600",
+        "--style-iterations",
+        "20",
+        "-o",
+        str(tmp_path / "g.h5"),
+        "--gif",
+        str(tmp_path / "g.gif"),
+        "--json",
     )
     assert generated.returncode == 0, generated.stderr.decode()
     assert (tmp_path / "g.gif").stat().st_size > 1000
@@ -97,7 +126,9 @@ def test_foreign_file(tmp_path: Path) -> None:
     path = tmp_path / "foreign.h5"
     with h5py.File(path, "w") as f:
         f["x"] = 1
-    one_line_error(vad("train", str(path), "-o", str(tmp_path / "m.h5")), "foreign.h5", "not a vad session file")
+    one_line_error(
+        vad("train", str(path), "-o", str(tmp_path / "m.h5")), "foreign.h5", "not a vad session file"
+    )
 
 
 def test_truncated_file(tmp_path: Path, labels_file: Path) -> None:
@@ -115,9 +146,13 @@ def test_nan_label(tmp_path: Path, labels_file: Path) -> None:
 def test_out_of_range_vad(tmp_path: Path, labels_file: Path) -> None:
     write = vad("train", str(labels_file), "-o", str(tmp_path / "m.h5"), "--iterations", "50")
     assert write.returncode == 0
-    result = vad("generate", "--model", str(tmp_path / "m.h5"), "--vad", "2,0,0", "-o", str(tmp_path / "g.h5"))
+    result = vad(
+        "generate", "--model", str(tmp_path / "m.h5"), "--vad", "2,0,0", "-o", str(tmp_path / "g.h5")
+    )
     one_line_error(result, "valence", "[-1, 1]")
-    result = vad("generate", "--model", str(tmp_path / "m.h5"), "--vad", "nan,0,0", "-o", str(tmp_path / "g.h5"))
+    result = vad(
+        "generate", "--model", str(tmp_path / "m.h5"), "--vad", "nan,0,0", "-o", str(tmp_path / "g.h5")
+    )
     one_line_error(result, "valence", "finite")
     assert not (tmp_path / "g.h5").exists()
 
@@ -128,7 +163,9 @@ def test_unknown_robot(tmp_path: Path) -> None:
 
 def test_unknown_word(tmp_path: Path, labels_file: Path) -> None:
     assert vad("train", str(labels_file), "-o", str(tmp_path / "m.h5"), "--iterations", "50").returncode == 0
-    result = vad("generate", "--model", str(tmp_path / "m.h5"), "--emotion", "qwxzzyv", "-o", str(tmp_path / "g.h5"))
+    result = vad(
+        "generate", "--model", str(tmp_path / "m.h5"), "--emotion", "qwxzzyv", "-o", str(tmp_path / "g.h5")
+    )
     one_line_error(result, "qwxzzyv")
     lookup = vad("lexicon", "lookup", "qwxzzyv")
     one_line_error(lookup, "qwxzzyv")
@@ -136,7 +173,9 @@ def test_unknown_word(tmp_path: Path, labels_file: Path) -> None:
 
 def test_writing_over_the_input(labels_file: Path) -> None:
     before = labels_file.read_bytes()
-    one_line_error(vad("label", "--simulated", "--relabel", str(labels_file), "-o", str(labels_file)), "input")
+    one_line_error(
+        vad("label", "--simulated", "--relabel", str(labels_file), "-o", str(labels_file)), "input"
+    )
     one_line_error(vad("train", str(labels_file), "-o", str(labels_file)), "input")
     assert labels_file.read_bytes() == before
 

@@ -136,7 +136,9 @@ def _fake_trajectories(emotions: int, tasks: int, reuse: bool) -> tuple[list, li
             dts=np.full(steps, 0.2),
             target=EVALUATION_EMOTIONS[item.emotion],
         )
-        stored.append(StoredTrajectory(trajectory=trajectory, features=np.zeros((steps, 8)), origin="evaluate"))
+        stored.append(
+            StoredTrajectory(trajectory=trajectory, features=np.zeros((steps, 8)), origin="evaluate")
+        )
     return items, stored
 
 
@@ -185,7 +187,7 @@ def test_questions_come_in_a_seeded_random_order_and_records_keep_the_canonical_
 
 def test_bad_answers_are_refused() -> None:
     items, stored = _fake_trajectories(2, 1, reuse=True)
-    with pytest.raises(InvalidInputError, match="1..7"):
+    with pytest.raises(InvalidInputError, match=r"1\.\.7"):
         ask(items, stored, _TargetReader(answer_likert=9.0), 2, seed=0)
 
     class Confused(_TargetReader):

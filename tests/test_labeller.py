@@ -4,6 +4,7 @@ process killed with SIGKILL, human evaluation, terminal rendering and MP4 export
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import io
 import math
 import os
@@ -167,10 +168,18 @@ def test_background_saver_flushes(queries: Path, tmp_path: Path) -> None:
 
 
 # ------------------------------------------------------------------------------------ the app
-def run_app(queue: LabelQueue, script, size: tuple[int, int] = (100, 34)):  # type: ignore[no-untyped-def]
+def run_app(queue: LabelQueue, script, size: tuple[int, int] = (90, 28), fps: float = 10.0):  # type: ignore[no-untyped-def]
+    """Run the labeller headless under textual's pilot (fewer frames per second than the default, so the
+    pilot, which waits for the app to be idle after each key, is quick)."""
     from vadcli.labeller.app import LabellerApp
 
-    app = LabellerApp(queue, robot="vacuumbot", text_to_vad=fake_text_to_vad, input_name="queries.h5")
+    app = LabellerApp(
+        queue,
+        robot="vacuumbot",
+        text_to_vad=fake_text_to_vad,
+        input_name="queries.h5",
+        preparer=AnimationPreparer("vacuumbot", fps=fps),
+    )
 
     async def main() -> None:
         async with app.run_test(size=size) as pilot:
@@ -195,11 +204,11 @@ def test_app_sliders_phrase_undo_quit_then_resume(queries: Path, tmp_path: Path)
     uids = [item.uid for item in queue.items]
 
     async def first_run(app, pilot) -> None:  # type: ignore[no-untyped-def]
-        # Query 1 by sliders: V +0.20, A -0.10, D +1.
-        await pilot.press("right", "right", "right", "right", "down", "left", "left", "down", "end", "enter")
+        # Query 1 by sliders: V +0.10, A -0.05, D +1.
+        await pilot.press("right", "right", "down", "left", "down", "end", "enter")
         await settle(app, pilot)
         # Query 2 by a phrase: the mapped VAD is shown on the sliders before it is accepted.
-        await pilot.press("slash", *"so happy", "enter")
+        await pilot.press("slash", *"a happy", "enter")
         await settle(app, pilot)
         assert close(app.sliders_vad(), HAPPY) and queue.index == 1, "mapped, not accepted yet"
         assert "test-map" in str(app.query_one("#status").render())
@@ -218,9 +227,9 @@ def test_app_sliders_phrase_undo_quit_then_resume(queries: Path, tmp_path: Path)
     store.close()
     labels = read_session(out).labels
     assert [label.trajectory for label in labels] == uids[:2]
-    assert close(labels[0].vad, VAD(0.2, -0.1, 1.0)) and labels[0].source == "human"
+    assert close(labels[0].vad, VAD(0.1, -0.05, 1.0)) and labels[0].source == "human"
     assert close(labels[1].vad, HAPPY) and labels[1].source == "language"
-    assert labels[1].text == "so happy" and labels[1].text_backend == "test-map"
+    assert labels[1].text == "a happy" and labels[1].text_backend == "test-map"
     assert all(label.labeller == "ann" for label in labels)
     assert app.transitions_ms and max(app.transitions_ms[1:]) < 1000.0
 
@@ -234,7 +243,7 @@ def test_app_sliders_phrase_undo_quit_then_resume(queries: Path, tmp_path: Path)
         assert "query 3 of 4" in str(app.query_one("#title").render())
         assert "resumed" in str(app.query_one("#status").render())
         # Three numbers typed in the text box are a label as they are.
-        await pilot.press("slash", *"0.3 -0.4 0.5")
+        await pilot.press("slash", *".3 -1 .5")
         assert queue.index == 2
         await pilot.press("enter")
         await settle(app, pilot)
@@ -248,7 +257,7 @@ def test_app_sliders_phrase_undo_quit_then_resume(queries: Path, tmp_path: Path)
     store.close()
     labels = read_session(out).labels
     assert [label.trajectory for label in labels] == uids
-    assert close(labels[2].vad, VAD(0.3, -0.4, 0.5)) and labels[2].source == "human"
+    assert close(labels[2].vad, VAD(0.3, -1.0, 0.5)) and labels[2].source == "human"
     assert close(labels[3].vad, VAD(-1.0, 0.0, 0.0))
 
     # `vad train` reads the labels file like any other.
@@ -292,17 +301,17 @@ def test_app_redraw_rate_and_next_query_latency(queries: Path, tmp_path: Path) -
     measured: dict[str, float] = {}
 
     async def script(app, pilot) -> None:  # type: ignore[no-untyped-def]
-        await pilot.pause(0.3)
+        await pilot.pause(0.2)
         start, before = time.perf_counter(), app.view.redraws
-        await pilot.pause(1.0)
+        await pilot.pause(0.8)
         measured["fps"] = (app.view.redraws - before) / (time.perf_counter() - start)
         for _ in range(3):
-            await pilot.pause(0.3)  # the person looks at the motion; the next one is prepared meanwhile
+            await pilot.pause(0.25)  # the person looks at the motion; the next one is prepared meanwhile
             await pilot.press("enter")
-        await pilot.pause(0.2)
+        await pilot.pause(0.1)
         await pilot.press("q")
 
-    app = run_app(queue, script)
+    app = run_app(queue, script, fps=30.0)
     store.close()
     # Loose bounds so a loaded CI machine passes; docs/labelling.md reports the measured numbers.
     assert measured["fps"] >= 15.0, measured
@@ -315,10 +324,8 @@ def _wait(predicate, timeout: float, master: int) -> bool:  # type: ignore[no-un
     while time.monotonic() < end:
         readable, _, _ = select.select([master], [], [], 0.05)
         if readable:
-            try:
+            with contextlib.suppress(OSError):
                 os.read(master, 1 << 16)
-            except OSError:
-                pass
         if predicate():
             return True
     return False
@@ -500,7 +507,11 @@ def test_word_lexicon_mapping() -> None:
 
 # ------------------------------------------------------------------------------------ evaluation
 def evaluation_items() -> list[tuple[Trajectory, str]]:
-    return [(vacuumbot_trajectory(0), "sadness"), (vacuumbot_trajectory(1), "joy"), (vacuumbot_trajectory(2), "fear")]
+    return [
+        (vacuumbot_trajectory(0), "sadness"),
+        (vacuumbot_trajectory(1), "joy"),
+        (vacuumbot_trajectory(2), "fear"),
+    ]
 
 
 EMOTIONS = ("sadness", "joy", "fear", "confidence")
@@ -551,7 +562,7 @@ def test_evaluation_app_headless(tmp_path: Path) -> None:
 
     questions = evaluation_questions(evaluation_items()[:2], EMOTIONS)
     log = AnswerLog(tmp_path / "answers.jsonl")
-    app = EvaluationApp(questions, log, evaluator="eve")
+    app = EvaluationApp(questions, log, evaluator="eve", preparer=AnimationPreparer("vacuumbot", fps=10.0))
 
     async def main() -> None:
         async with app.run_test(size=(100, 30)) as pilot:
@@ -630,7 +641,7 @@ def test_animation_frames_and_preparer() -> None:
 
 def test_write_mp4(tmp_path: Path) -> None:
     imageio_ffmpeg = pytest.importorskip("imageio_ffmpeg")
-    from vadcli.labeller.video import write_mp4, write_motion
+    from vadcli.labeller.video import write_motion, write_mp4
 
     path = write_mp4(vacuumbot_trajectory(0), tmp_path / "motion.mp4", fps=10.0, hold_s=0.5)
     assert path.read_bytes()[4:8] == b"ftyp"

@@ -70,8 +70,9 @@ def test_active_targets_cover_what_previous_labels_left_uncovered() -> None:
     rng = np.random.default_rng(0)
     points = rng.uniform(-1, 1, (2000, 3))
     previous = np.array([[0.8, 0.8, 0.8], [0.7, 0.9, 0.6], [0.9, 0.6, 0.9]])  # one corner covered
-    active = np.array([t.vad.as_array() for t in select_targets(
-        "active", 6, rng, emotive=points, previous_labels=previous)])
+    active = np.array(
+        [t.vad.as_array() for t in select_targets("active", 6, rng, emotive=points, previous_labels=previous)]
+    )
     kmeans = np.array([t.vad.as_array() for t in select_targets("kmeans", 6, rng, emotive=points)])
     # With the labels held fixed, active's new targets avoid the covered corner ...
     assert np.linalg.norm(active - np.array([0.8, 0.8, 0.8]), axis=1).min() > 0.4
@@ -98,21 +99,37 @@ def test_training_needs_labels_and_is_deterministic() -> None:
 def test_sep_and_sep_all_train_one_cost_network_per_emotion() -> None:
     session = small_session(3)
     items = [
-        type(t)(trajectory=t.trajectory, features=t.features, origin=t.origin, round=0, seed=1, target_name=name, uid=t.uid)
+        type(t)(
+            trajectory=t.trajectory,
+            features=t.features,
+            origin=t.origin,
+            round=0,
+            seed=1,
+            target_name=name,
+            uid=t.uid,
+        )
         for t, name in zip(session.trajectories, ["joy", "sadness", "joy"], strict=True)
     ]
-    named = Session(robot=session.robot, robot_spec=session.robot_spec).with_trajectories(items).with_labels(session.labels)
+    named = (
+        Session(robot=session.robot, robot_spec=session.robot_spec)
+        .with_trajectories(items)
+        .with_labels(session.labels)
+    )
     sep = train.run([named], train.TrainOptions(method="sep", evaluation_emotions=2, iterations=200)).model
-    sep_all = train.run([named], train.TrainOptions(method="sep-all", evaluation_emotions=2, iterations=200)).model
+    sep_all = train.run(
+        [named], train.TrainOptions(method="sep-all", evaluation_emotions=2, iterations=200)
+    ).model
     assert sep is not None and sep_all is not None
     assert sorted(sep.networks) == ["joy", "sadness"]
-    assert sep.training["networks"]["joy"]["labels"] == 2 and sep.training["networks"]["sadness"]["labels"] == 1
+    assert (
+        sep.training["networks"]["joy"]["labels"] == 2 and sep.training["networks"]["sadness"]["labels"] == 1
+    )
     assert sep_all.training["networks"]["joy"]["labels"] == 3
     assert sep.architecture["kind"] == "cost" and "head.weight" not in sep.networks["joy"]
 
 
 def test_teaching_beats_the_untrained_model_on_held_out_trajectories() -> None:
-    sessions, trained = teach(rounds=2, batch=10, seed=1)
+    _, trained = teach(rounds=2, batch=10, seed=1)
     model = trained.model
     assert model is not None
     held_sessions, _ = teach(rounds=1, batch=10, seed=99)

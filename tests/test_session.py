@@ -40,7 +40,9 @@ def test_round_trip_keeps_everything(tmp_path: Path) -> None:
         assert a.trajectory.target == b.trajectory.target and a.round == 0 and a.seed == 7
     assert [label.vad for label in back.labels] == [label.vad for label in session.labels]
     assert back.model is not None and back.model.sha256 == model.sha256
-    np.testing.assert_array_equal(back.model.networks["vad"]["waypoint.weight"], np.arange(64.0).reshape(8, 8))
+    np.testing.assert_array_equal(
+        back.model.networks["vad"]["waypoint.weight"], np.arange(64.0).reshape(8, 8)
+    )
     assert back.evaluation == {"summary": {"quality": 5.5}}
     assert back.history[-1]["command"] == "test"
 
@@ -68,7 +70,7 @@ def test_labels_round_trip_for_any_valid_values(tmp_path: Path, values: list, te
 def test_not_hdf5(tmp_path: Path) -> None:
     path = tmp_path / "notes.h5"
     path.write_text("hello")
-    with pytest.raises(SessionFileError, match="not a vad session file \\(not HDF5\\)"):
+    with pytest.raises(SessionFileError, match=r"not a vad session file \(not HDF5\)"):
         read_session(path)
 
 
@@ -85,7 +87,7 @@ def test_truncated_file(tmp_path: Path) -> None:
     write_session(small_session(), path)
     data = path.read_bytes()
     path.write_bytes(data[: len(data) // 2])
-    with pytest.raises(SessionFileError, match="truncated|missing|unreadable"):
+    with pytest.raises(SessionFileError, match=r"truncated|missing|unreadable"):
         read_session(path)
 
 

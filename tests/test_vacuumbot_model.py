@@ -93,7 +93,9 @@ def test_gravity_is_an_acceleration_so_flight_does_not_depend_on_the_step() -> N
         steps = int(1.0 / dt)
         initial = torch.tensor([[300.0, math.pi / 2, 1.5, 0.0, 0.0, 200.0]], dtype=torch.float64)
         states = robot.rollout(
-            initial, torch.zeros(1, steps, 3, dtype=torch.float64), torch.tensor([dt], dtype=torch.float64),
+            initial,
+            torch.zeros(1, steps, 3, dtype=torch.float64),
+            torch.tensor([dt], dtype=torch.float64),
             torch.ones(1, steps, dtype=torch.bool),
         )
         peaks.append(float(states[0, :, 2].max()) - 1.5)
@@ -150,8 +152,10 @@ def test_fast_rollout_equals_the_torch_reference_in_values_and_gradients(seed: i
     for fast in (False, True):
         u = controls.clone().requires_grad_(True)
         step = dt.clone().requires_grad_(True)
-        states = fast_rollout(initial, u, step, active, robot.parameters) if fast else robot.rollout(
-            initial, u, step, active
+        states = (
+            fast_rollout(initial, u, step, active, robot.parameters)
+            if fast
+            else robot.rollout(initial, u, step, active)
         )
         (states * weights).sum().backward()
         results.append((states.detach(), u.grad, step.grad))
@@ -163,7 +167,7 @@ def test_fast_rollout_equals_the_torch_reference_in_values_and_gradients(seed: i
 
 
 def test_probe_gives_the_final_state_gradient_in_the_same_pass() -> None:
-    robot, initial, controls, dt, active, weights = random_batch(5)
+    robot, initial, controls, dt, active, _ = random_batch(5)
     cotangent = torch.randn(6, 6, dtype=torch.float64)
     probe = Probe()
     probe.final_cotangent = cotangent.numpy()

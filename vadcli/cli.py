@@ -75,13 +75,13 @@ def _check_output(output: str, inputs: Sequence[str], as_json: bool = False) -> 
         raise InvalidOptionError("refusing to write binary HDF5 to a terminal; use -o FILE or pipe it")
     if output != "-":
         for source in inputs:
-            if source != "-" and Path(source).exists() and Path(output).exists():
-                if Path(source).resolve() == Path(output).resolve():
-                    from vadcli.errors import OutputError
+            same = source != "-" and Path(source).exists() and Path(output).exists()
+            if same and Path(source).resolve() == Path(output).resolve():
+                from vadcli.errors import OutputError
 
-                    raise OutputError(
-                        f"{output}: refusing to overwrite an input file; choose another output path"
-                    )
+                raise OutputError(
+                    f"{output}: refusing to overwrite an input file; choose another output path"
+                )
 
 
 # ----------------------------------------------------------------------------------------- query
@@ -145,7 +145,7 @@ def _summarise_trajectories(session: Session, report: RichReporter, as_json: boo
     from robots import load_robot
 
     robot = load_robot(session.robot)
-    rows = []
+    rows: list[dict[str, Any]] = []
     for index, item in enumerate(session.trajectories):
         traj = item.trajectory
         perceived = robot.perceive(traj)
@@ -268,7 +268,8 @@ def train(
     else:
         nets = training["networks"]
         parts = ", ".join(
-            f"{name}: {n.get('labels', 0)} labels, {n.get('iterations', 0)} it, loss {n.get('data_loss', float('nan')):.4f}"
+            f"{name}: {n.get('labels', 0)} labels, {n.get('iterations', 0)} it, "
+            f"loss {n.get('data_loss', float('nan')):.4f}"
             for name, n in nets.items()  # type: ignore[union-attr]
         )
         report.info(f"trained {method} on {training['labels']} labels → {output} ({parts})")

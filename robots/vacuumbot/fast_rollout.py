@@ -39,47 +39,52 @@ def _forward(
     states = np.empty((batch, steps + 1, 6))
     states[:, 0] = initial
     tape = {
-        name: np.zeros((steps, batch), dtype=bool)
-        for name in ("air", "spring_low", "spring_high", "land_cap", "landed")
+        "air": np.empty((steps, batch), dtype=bool),
+        "spring": np.empty((steps, batch), dtype=bool),
+        "land_cap": np.empty((steps, batch), dtype=bool),
+        "vkeep": np.empty((steps, batch, 3), dtype=bool),
+        "pkeep": np.empty((steps, batch, 3), dtype=bool),
+        "vlive": np.empty((steps, batch, 3), dtype=bool),
+        "v3": np.empty((steps, batch, 3)),
+        "spring_value": np.empty((steps, batch)),
     }
-    tape["vclip"] = np.zeros((steps, batch, 3), dtype=bool)
-    tape["pclip"] = np.zeros((steps, batch, 3), dtype=bool)
-    tape["vzero"] = np.zeros((steps, batch, 3), dtype=bool)
-    tape["v3"] = np.zeros((steps, batch, 3))
     vmax = STATE_HIGH[3:]
+    plow, phigh = STATE_LOW[:3], STATE_HIGH[:3]
+    dt_col = dt[:, None]
+    v1 = np.empty((batch, 3))
+    new = np.empty((batch, 6))
+    k_spring, gravity = p.arm_spring, p.gravity
     for k in range(steps):
         s = states[:, k]
-        x, theta, y = s[:, 0], s[:, 1], s[:, 2]
+        theta, y = s[:, 1], s[:, 2]
         a = accel[:, k]
         air = y > FLOOR_TOLERANCE
-        low = theta < MIN_FLOOR_ANGLE
-        high = theta > MAX_FLOOR_ANGLE
-        spring = p.arm_spring * (
-            np.where(low, MIN_FLOOR_ANGLE - theta, 0.0) - np.where(high, theta - MAX_FLOOR_ANGLE, 0.0)
+        spring = k_spring * (
+            np.maximum(MIN_FLOOR_ANGLE - theta, 0.0) - np.maximum(theta - MAX_FLOOR_ANGLE, 0.0)
         )
-        v1 = np.empty((batch, 3))
         v1[:, 0] = (s[:, 3] + a[:, 0] * dt) * decay
         v1[:, 1] = s[:, 4] + (a[:, 1] + spring) * dt
-        v1[:, 2] = s[:, 5] + np.where(air, -p.gravity, a[:, 2]) * dt
-        vclip = np.abs(v1) > vmax
-        v2 = np.clip(v1, -vmax, vmax)
+        v1[:, 2] = s[:, 5] + np.where(air, -gravity, a[:, 2]) * dt
+        v3 = np.minimum(np.maximum(v1, -vmax), vmax)
+        vkeep = v3 == v1
         landing_speed = -y / dt
-        cap = air & (landing_speed > v2[:, 2])
-        v3 = v2.copy()
-        v3[:, 2] = np.where(cap, landing_speed, v2[:, 2])
-        p1 = s[:, :3] + dt[:, None] * v3
-        p2 = np.clip(p1, STATE_LOW[:3], STATE_HIGH[:3])
-        pclip = p2 != p1
-        landed = air & (p2[:, 2] <= 1e-9)
-        vzero = ((p2 <= STATE_LOW[:3]) & (v3 < 0)) | ((p2 >= STATE_HIGH[:3]) & (v3 > 0))
-        vzero[:, 2] |= landed
-        v4 = np.where(vzero, 0.0, v3)
-        new = np.concatenate([p2, v4], axis=1)
+        cap = air & (landing_speed > v3[:, 2])
+        v3[cap, 2] = landing_speed[cap]
+        p1 = s[:, :3] + dt_col * v3
+        p2 = np.minimum(np.maximum(p1, plow), phigh)
+        pkeep = p2 == p1
+        vlive = ~(((p2 <= plow) & (v3 < 0)) | ((p2 >= phigh) & (v3 > 0)))
+        vlive[:, 2] &= ~(air & (p2[:, 2] <= 1e-9))
+        new[:, :3] = p2
+        np.multiply(v3, vlive, out=new[:, 3:])
         act = active[:, k]
-        states[:, k + 1] = np.where(act[:, None], new, s)
-        tape["air"][k], tape["spring_low"][k], tape["spring_high"][k] = air, low, high
-        tape["land_cap"][k], tape["landed"][k] = cap, landed
-        tape["vclip"][k], tape["pclip"][k], tape["vzero"][k], tape["v3"][k] = vclip, pclip, vzero, v3
+        states[:, k + 1] = s
+        states[act, k + 1] = new[act]
+        tape["air"][k] = air
+        tape["spring"][k] = (theta < MIN_FLOOR_ANGLE) | (theta > MAX_FLOOR_ANGLE)
+        tape["spring_value"][k] = spring
+        tape["land_cap"][k] = cap
+        tape["vkeep"][k], tape["pkeep"][k], tape["vlive"][k], tape["v3"][k] = vkeep, pkeep, vlive, v3
     return states, tape
 
 
@@ -95,50 +100,45 @@ def _backward(
     batch, steps, _ = controls.shape
     accel = controls * CONTROL_SCALE
     decay = np.exp(-p.friction * dt)
+    friction_term = -p.friction * decay
     grad_controls = np.zeros_like(controls)
     grad_dt = np.zeros(batch)
+    dt_col = dt[:, None]
     lam = grad_states[:, steps].copy()  # adjoint of state k + 1
+    lam_prev = np.empty((batch, 6))
+    g_a = np.empty((batch, 3))
     for k in range(steps - 1, -1, -1):
         s = states[:, k]
         act = active[:, k]
         air, cap = tape["air"][k], tape["land_cap"][k]
         v3 = tape["v3"][k]
-        lam_p = lam[:, :3] * ~tape["pclip"][k]
-        lam_v3 = lam[:, 3:] * ~tape["vzero"][k]
+        lam_p = lam[:, :3] * tape["pkeep"][k]
+        lam_v3 = lam[:, 3:] * tape["vlive"][k] + dt_col * lam_p
         # p1 = pos + dt * v3
-        lam_pos = lam_p.copy()
-        lam_v3 = lam_v3 + dt[:, None] * lam_p
         g_dt = (lam_p * v3).sum(1)
         # v3_y = cap ? -y/dt : v2_y
-        lam_y_extra = np.where(cap, -lam_v3[:, 2] / dt, 0.0)
-        g_dt += np.where(cap, lam_v3[:, 2] * s[:, 2] / dt**2, 0.0)
-        lam_v2 = lam_v3.copy()
-        lam_v2[:, 2] = np.where(cap, 0.0, lam_v3[:, 2])
-        lam_v1 = lam_v2 * ~tape["vclip"][k]
-        # velocity updates
+        lam_vy = lam_v3[:, 2]
+        capped = np.where(cap, lam_vy, 0.0)
+        g_dt += capped * s[:, 2] / dt**2
+        lam_v3[:, 2] = lam_vy - capped
+        lam_v1 = lam_v3 * tape["vkeep"][k]
         a = accel[:, k]
-        theta = s[:, 1]
-        low, high = tape["spring_low"][k], tape["spring_high"][k]
-        spring = p.arm_spring * (
-            np.where(low, MIN_FLOOR_ANGLE - theta, 0.0) - np.where(high, theta - MAX_FLOOR_ANGLE, 0.0)
-        )
-        lam_prev = np.zeros((batch, 6))
-        lam_prev[:, :3] = lam_pos
-        lam_prev[:, 2] += lam_y_extra
+        lam_prev[:, :3] = lam_p
+        lam_prev[:, 2] -= capped / dt
         lam_prev[:, 3] = lam_v1[:, 0] * decay
         lam_prev[:, 4] = lam_v1[:, 1]
         lam_prev[:, 5] = lam_v1[:, 2]
-        lam_prev[:, 1] += lam_v1[:, 1] * dt * (-p.arm_spring) * (low | high)
-        g_a = np.zeros((batch, 3))
+        lam_prev[:, 1] -= lam_v1[:, 1] * dt * p.arm_spring * tape["spring"][k]
         g_a[:, 0] = lam_v1[:, 0] * decay * dt
         g_a[:, 1] = lam_v1[:, 1] * dt
         g_a[:, 2] = np.where(air, 0.0, lam_v1[:, 2] * dt)
-        g_dt += lam_v1[:, 0] * (a[:, 0] * decay - p.friction * decay * (s[:, 3] + a[:, 0] * dt))
-        g_dt += lam_v1[:, 1] * (a[:, 1] + spring)
+        g_dt += lam_v1[:, 0] * (a[:, 0] * decay + friction_term * (s[:, 3] + a[:, 0] * dt))
+        g_dt += lam_v1[:, 1] * (a[:, 1] + tape["spring_value"][k])
         g_dt += lam_v1[:, 2] * np.where(air, -p.gravity, a[:, 2])
-        grad_controls[:, k] = np.where(act[:, None], g_a * CONTROL_SCALE, 0.0)
-        grad_dt += np.where(act, g_dt, 0.0)
-        lam = np.where(act[:, None], lam_prev, lam) + grad_states[:, k]
+        grad_controls[act, k] = g_a[act] * CONTROL_SCALE
+        grad_dt[act] += g_dt[act]
+        lam[act] = lam_prev[act]
+        lam += grad_states[:, k]
     return grad_controls, grad_dt
 
 

@@ -99,7 +99,9 @@ class VacuumBot:
         try:
             start, dust = float(task.params["start_x"]), float(task.params["dust_x"])
         except (KeyError, TypeError, ValueError):
-            raise InvalidInputError(f"a vacuumbot task needs numbers start_x and dust_x, got {task.params}")
+            raise InvalidInputError(
+                f"a vacuumbot task needs numbers start_x and dust_x, got {task.params}"
+            ) from None
         if not (math.isfinite(start) and STATE_LOW[0] <= start <= STATE_HIGH[0]):
             raise InvalidInputError(
                 f"start_x must lie in [{STATE_LOW[0]:g}, {STATE_HIGH[0]:g}], got {start:g}"
@@ -150,7 +152,7 @@ class VacuumBot:
         state = initial
         states = [state]
         for k in range(controls.shape[1]):
-            x, theta, y, dx, dtheta, dy = state.unbind(-1)
+            _, theta, y, dx, dtheta, dy = state.unbind(-1)
             accel = accelerations[:, k]
             on_floor = y.abs() <= FLOOR_TOLERANCE
             airborne = y > FLOOR_TOLERANCE

@@ -135,7 +135,7 @@ def run(options: DemoOptions, *, report: Reporter = NULL_REPORTER) -> dict[str, 
         name: np.mean([r["perceived"] for r in rows if r["emotion"] == name], axis=0)
         for name in EVALUATION_EMOTIONS
     }
-    pairs = []
+    pairs: list[dict[str, Any]] = []
     for low_name, high_name in EVALUATION_PAIRS:
         low, high = EVALUATION_EMOTIONS[low_name].as_array(), EVALUATION_EMOTIONS[high_name].as_array()
         s_low = pair_side_score(perceived[low_name], low, high)
@@ -157,7 +157,8 @@ def run(options: DemoOptions, *, report: Reporter = NULL_REPORTER) -> dict[str, 
             name,
             " ".join(f"{v:+.2f}" for v in vad.as_array()),
             " ".join(f"{v:+.2f}" for v in perceived[name]),
-            f"{sum(r['planned_success'] for r in mine)}/{len(mine)} / {sum(r['executed_success'] for r in mine)}/{len(mine)}",
+            f"{sum(r['planned_success'] for r in mine)}/{len(mine)} / "
+            f"{sum(r['executed_success'] for r in mine)}/{len(mine)}",
             mine[0]["gif"],
         )
     report.show(table)
@@ -192,7 +193,7 @@ def run(options: DemoOptions, *, report: Reporter = NULL_REPORTER) -> dict[str, 
 def _emotion_rows(items: Any, robot: Any, out: Path, report: Reporter) -> list[dict[str, Any]]:
     from vadcli.exports import write_gif_for, write_strip_for
 
-    rows = []
+    rows: list[dict[str, Any]] = []
     seen: set[str] = set()
     for item in items:
         assert isinstance(item, StoredTrajectory)

@@ -11,6 +11,7 @@ from robots import load_robot
 from robots.base import TorchRobot
 from vadcli.console import NULL_REPORTER, Reporter
 from vadcli.errors import InvalidInputError, InvalidOptionError
+from vadcli.model.style_net import StyleTerm
 from vadcli.queries import STRATEGIES, QueryTarget, select_targets
 from vadcli.seeding import child_seed, stream
 from vadcli.session.model import ModelRecord, Session, StoredTrajectory
@@ -69,13 +70,16 @@ def plan_trajectories(
             def progress(done: int, total: int) -> None:
                 bar.update(done, total)
 
-            assert isinstance(robot, TorchRobot) or hasattr(robot, "rollout")
-            return plan(robot, tasks, terms, options, progress=progress)  # type: ignore[arg-type]
-    from vadcli.optim.collocation import CollocationOptions, plan_cassie  # type: ignore[import-not-found]
+            torch_robot: TorchRobot = robot  # type: ignore[assignment]
+            return plan(torch_robot, tasks, terms, options, progress=progress)
+    from vadcli.optim.collocation import CollocationOptions, plan_cassie
 
     options_c = CollocationOptions()
     with report.progress(description, total=len(tasks)) as bar:
-        return list(plan_cassie(robot, list(tasks), terms, options_c, progress=lambda d, t: bar.update(d, t)))
+        styles: list[StyleTerm | None] = list(terms)
+        return list(
+            plan_cassie(robot, list(tasks), styles, options_c, progress=lambda d, t: bar.update(d, t))  # type: ignore[arg-type]
+        )
 
 
 def run(

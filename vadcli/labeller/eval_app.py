@@ -56,13 +56,20 @@ class EvaluationApp(App[None]):
         Binding("ctrl+c", "quit", "quit", show=False, priority=True),
     ]
 
-    def __init__(self, questions: Sequence[Question], log: AnswerLog, *, evaluator: str = "human") -> None:
+    def __init__(
+        self,
+        questions: Sequence[Question],
+        log: AnswerLog,
+        *,
+        evaluator: str = "human",
+        preparer: AnimationPreparer | None = None,
+    ) -> None:
         super().__init__()
         self.questions = list(questions)
         self.answer_log = log
         self.evaluator = evaluator
         robot = self.questions[0].trajectory.task.robot if self.questions else "vacuumbot"
-        self.preparer = AnimationPreparer(robot)
+        self.preparer = preparer or AnimationPreparer(robot)
         self.index = 0
         self.picked: list[str] = []
         self.rating: int | None = None

@@ -53,7 +53,8 @@ def style_term(model: ModelRecord, target: VAD, alpha: float, emotion: str = "")
         )
     if emotion not in model.networks:
         raise InvalidInputError(
-            f"a {model.method} model has no network for {emotion!r}; it knows {', '.join(sorted(model.networks))}"
+            f"a {model.method} model has no network for {emotion!r}; "
+            f"it knows {', '.join(sorted(model.networks))}"
         )
     return StyleTerm(architecture, dict(model.networks[emotion]), None, alpha)
 

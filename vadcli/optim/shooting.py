@@ -211,6 +211,7 @@ def plan(
     if rollout is None:
         rollout, probe_factory = _default_rollout(robot)
     batch = _Batch(robot, tasks, rollout, probe_factory)
+    style: StyleFunction | None
     if style_override is not None:
         style, alphas = style_override
     else:

@@ -145,7 +145,8 @@ def _read(handle: h5py.File, label: str) -> Session:
         raise SessionFileError(f"{label}: missing or invalid '{S.ATTR_FORMAT_VERSION}' at /") from None
     if version > S.FORMAT_VERSION:
         raise SessionFileError(
-            f"{label}: format version {version} is newer than this vad reads ({S.FORMAT_VERSION}); upgrade vad"
+            f"{label}: format version {version} is newer than this vad reads ({S.FORMAT_VERSION}); "
+            "upgrade vad"
         )
     if version < 1:
         raise SessionFileError(f"{label}: format version {version} is not supported")

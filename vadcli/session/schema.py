@@ -83,8 +83,8 @@ LAYOUT: list[tuple[str, str, str, str]] = [
         "/",
         "attrs",
         f"{ATTR_FORMAT}='{FORMAT_NAME}', {ATTR_FORMAT_VERSION}={FORMAT_VERSION} (int), "
-        f"{ATTR_FORMAT_MINOR} (int), {ATTR_TOOL_VERSION}, {ATTR_CREATED_AT} (ISO 8601 UTC), {ATTR_SESSION_ID} "
-        f"(uuid4), {ATTR_ROBOT}, {ATTR_ROBOT_SPEC} (JSON)",
+        f"{ATTR_FORMAT_MINOR} (int), {ATTR_TOOL_VERSION}, {ATTR_CREATED_AT} (ISO 8601 UTC), "
+        f"{ATTR_SESSION_ID} (uuid4), {ATTR_ROBOT}, {ATTR_ROBOT_SPEC} (JSON)",
         "identity: the file describes itself",
     ),
     (
@@ -123,7 +123,8 @@ LAYOUT: list[tuple[str, str, str, str]] = [
         f"/{TRAJECTORIES}/{TRAJECTORY_PREFIX}NNNNNN",
         "attrs",
         f"{TRAJ_UID} (content hash), {TRAJ_TASK}, {TRAJ_ORIGIN} ({'|'.join(ORIGINS)}), {TRAJ_TARGET} (3,) "
-        f"optional, {TRAJ_TARGET_NAME} optional, {TRAJ_ROUND}, {TRAJ_SEED}, {TRAJ_METHOD}, {TRAJ_MODEL_HASH}, "
+        f"optional, {TRAJ_TARGET_NAME} optional, {TRAJ_ROUND}, {TRAJ_SEED}, {TRAJ_METHOD}, "
+        f"{TRAJ_MODEL_HASH}, "
         f"{TRAJ_SOLVER_STATUS}, {TRAJ_SOLVER_ITERATIONS}, {TRAJ_CONSTRAINT_VIOLATION}, {TRAJ_WALL_TIME}, "
         f"{TRAJ_SUCCESS}, {TRAJ_OBJECTIVE}, {TRAJ_STYLE_COST}, {TRAJ_META} (JSON)",
         "provenance and solver record of each trajectory",
