@@ -338,15 +338,13 @@ def _labels_on_disk(path: Path) -> int:
         return 0
 
 
-@pytest.mark.skipif(sys.platform == "win32", reason="needs a pseudo-terminal")
-def test_sigkill_of_the_real_app_between_labels_loses_nothing(queries: Path, tmp_path: Path) -> None:
-    pytest.importorskip("textual")
+def _spawn_app_in_a_terminal(queries: Path, out: Path) -> tuple[subprocess.Popen[bytes], int]:
+    """The real labeller in a child process whose terminal is a pseudo-terminal (100 x 30)."""
     import fcntl
     import pty
     import struct
     import termios
 
-    out = tmp_path / "killed.h5"
     code = (
         "from vadcli.labeller.entry import label_interactive; "
         f"label_interactive({str(queries)!r}, {str(out)!r}, labeller='kim')"
@@ -358,24 +356,78 @@ def test_sigkill_of_the_real_app_between_labels_loses_nothing(queries: Path, tmp
         [sys.executable, "-c", code], stdin=slave, stdout=slave, stderr=slave, env=env, start_new_session=True
     )
     os.close(slave)
+    _wait(lambda: False, 2.0, master)  # let the app start
+    return process, master
+
+
+def _end(process: subprocess.Popen[bytes], master: int, how: signal.Signals) -> int:
     try:
-        _wait(lambda: False, 2.0, master)  # let the app start
-        os.write(master, b"\x1b[C\x1b[C\r")  # right, right, Enter: V = +0.10
-        assert _wait(lambda: _labels_on_disk(out) == 1, 15.0, master)
-        os.write(master, b"\x1b[D\r")  # left, Enter: V = -0.05
-        assert _wait(lambda: _labels_on_disk(out) == 2, 15.0, master)
-        os.kill(process.pid, signal.SIGKILL)
-        process.wait(timeout=10)
+        os.kill(process.pid, how)
+        return process.wait(timeout=15)
     finally:
         if process.poll() is None:
             os.kill(process.pid, signal.SIGKILL)
             process.wait(timeout=10)
         os.close(master)
-    assert process.returncode == -signal.SIGKILL
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="needs a pseudo-terminal")
+def test_killing_the_real_app_loses_no_label(queries: Path, tmp_path: Path) -> None:
+    pytest.importorskip("textual")
+    out = tmp_path / "killed.h5"
+    process, master = _spawn_app_in_a_terminal(queries, out)
+    os.write(master, b"\x1b[C\x1b[C\r")  # right, right, Enter: V = +0.10
+    assert _wait(lambda: _labels_on_disk(out) == 1, 15.0, master)
+    os.write(master, b"\x1b[D\r")  # left, Enter: V = -0.05
+    assert _wait(lambda: _labels_on_disk(out) == 2, 15.0, master)
+    assert _end(process, master, signal.SIGKILL) == -signal.SIGKILL  # between two labels
     labels = read_session(out).labels
     assert [round(label.vad.valence, 6) for label in labels] == [0.1, -0.05]
     assert all(label.labeller == "kim" for label in labels)
-    assert LabelStore.open(queries, out, labeller="kim").resumed == 2
+
+    # Resume in a new process; its terminal hangs up just after the third answer.
+    process, master = _spawn_app_in_a_terminal(queries, out)
+    os.write(master, b"\x1b[F\r")  # End, Enter: V = +1
+    _wait(lambda: False, 0.3, master)
+    assert _end(process, master, signal.SIGHUP) == -signal.SIGHUP
+    labels = read_session(out).labels
+    assert [round(label.vad.valence, 6) for label in labels] == [0.1, -0.05, 1.0]
+
+
+def test_hangup_waits_for_the_save_in_progress(
+    queries: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import vadcli.labeller.store as store_module
+    from vadcli.labeller.entry import _flush_on_signals
+
+    real_write = store_module.write_session_durably
+
+    def slow_write(session: Session, path: Path) -> None:
+        time.sleep(0.4)
+        real_write(session, path)
+
+    monkeypatch.setattr(store_module, "write_session_durably", slow_write)
+    out = tmp_path / "slow.h5"
+    store = LabelStore.open(queries, out, labeller="ann")
+    store.save_in_background()
+    queue = LabelQueue(store)
+
+    class App:
+        exited = False
+
+        def exit(self) -> None:
+            self.exited = True
+
+    app = App()
+    restore = _flush_on_signals(store, app)
+    try:
+        queue.accept(make_label(queue.items[0].uid, VAD(0.5, 0.5, 0.5), labeller="ann"))
+        assert store.saving and not out.exists()
+        os.kill(os.getpid(), signal.SIGTERM)  # the handler runs at once, in this thread
+        assert app.exited and len(read_session(out).labels) == 1
+    finally:
+        restore()
+        store.close()
 
 
 def test_sigkill_of_plain_mode_between_labels_loses_nothing(queries: Path, tmp_path: Path) -> None:

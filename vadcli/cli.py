@@ -402,6 +402,147 @@ def render(
         raise InvalidOptionError(f"{output}: choose a .gif or .png output")
 
 
+def _read_text(text: str) -> str:
+    """The TEXT argument: '-' reads stdin; bytes that are not UTF-8 are a clear error."""
+    from lexicon.text import decode_text
+
+    if text == "-":
+        return decode_text(sys.stdin.buffer.read(), "standard input")
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        raise decode_error() from None
+    return text
+
+
+def decode_error() -> Exception:
+    from vadcli.errors import InvalidInputError
+
+    return InvalidInputError("TEXT is not UTF-8 (the shell passed undecodable bytes)")
+
+
+@app.command("vad")
+def vad_command(
+    text: Annotated[str, typer.Argument(help="A word or a sentence ('-' reads stdin).")],
+    lexicon: Annotated[str | None, typer.Option(help="Lexicon for single words.")] = None,
+    as_json: AsJson = False,
+) -> None:
+    """Map a word or sentence to Valence-Arousal-Dominance, and say which back end did it."""
+    from lexicon.text import text_to_vad
+
+    result = text_to_vad(_read_text(text), lexicon=lexicon)
+    if as_json:
+        _emit_json(result.to_dict())
+        return
+    for warning in result.warnings:
+        sys.stderr.write(f"warning: {warning}\n")
+    v, a, d = result.vad.as_array()
+    sys.stdout.write(
+        f"V {v:+.3f}  A {a:+.3f}  D {d:+.3f}   ({result.source}: {result.backend} {result.detail})\n"
+    )
+
+
+@app.command()
+def say(
+    text: Annotated[str, typer.Argument(help="What the motion should express ('-' reads stdin).")],
+    output: Annotated[
+        list[Path] | None,
+        typer.Option(
+            "--output", "-o", help="Export(s) by suffix: .h5 session, .csv waypoints, .json, .gif, .png."
+        ),
+    ] = None,
+    robot: Annotated[str, typer.Option(help="Robot name.")] = "vacuumbot",
+    model: Annotated[
+        str | None, typer.Option(help="Model file (default: the shipped default model).")
+    ] = None,
+    task_seed: Annotated[int, typer.Option(help="Seed of the random task.")] = 0,
+    start: Annotated[float | None, typer.Option(help="VacuumBot start x (px), with --dust.")] = None,
+    dust: Annotated[float | None, typer.Option(help="VacuumBot dust x (px), with --start.")] = None,
+    lexicon: Annotated[str | None, typer.Option(help="Lexicon for single words.")] = None,
+    as_json: AsJson = False,
+    quiet: Quiet = False,
+) -> None:
+    """Text -> VAD -> an emotive trajectory (works without a model: a default one is shipped)."""
+    from vadcli.commands.say import SayOptions, describe, run
+    from vadcli.errors import InvalidOptionError, PreconditionError
+
+    outputs = list(output or [])
+    for path in outputs:
+        if path.suffix.lower() not in (".h5", ".hdf5", ".csv", ".json", ".gif", ".png"):
+            raise InvalidOptionError(f"{path}: unknown export type; use .h5, .csv, .json, .gif or .png")
+    report = _reporter(quiet)
+    message = _read_text(text)
+    record = None
+    parents: list[LoadedSession] = []
+    if model is not None:
+        parents = _load([model])
+        record = parents[0].session.model
+        if record is None:
+            raise PreconditionError(f"{model}: holds no model (make one with `vad train`)")
+        robot = record.robot
+    task = None
+    if (start is None) != (dust is None):
+        raise InvalidOptionError("give both --start and --dust, or neither")
+    if start is not None and dust is not None:
+        from robots import load_robot
+
+        robot_object = load_robot(robot)
+        if not hasattr(robot_object, "make_task"):
+            raise InvalidOptionError(f"--start/--dust are VacuumBot options; robot is {robot}")
+        task = robot_object.make_task(start, dust)  # type: ignore[attr-defined]
+    options = SayOptions(robot=robot, task_seed=task_seed, lexicon=lexicon)
+    session, mapped = run(message, options, model=record, task=task, report=report)
+    summary = describe(session, mapped)
+    traj = session.trajectories[0].trajectory
+    caption = f'"{mapped.text[:40]}" V{mapped.vad.valence:+.2f} A{mapped.vad.arousal:+.2f} D{mapped.vad.dominance:+.2f}'
+    for path in outputs:
+        suffix = path.suffix.lower()
+        if suffix in (".h5", ".hdf5"):
+            _write(session, str(path), [model] if model else [], parents)
+        elif suffix == ".gif":
+            from vadcli.exports import write_gif_for
+
+            write_gif_for(session.robot, traj, path, caption=caption)
+        elif suffix == ".png":
+            from vadcli.exports import write_strip_for
+
+            write_strip_for(session.robot, traj, path, caption=caption)
+        elif suffix == ".csv":
+            from vadcli.exports import write_waypoints_csv
+
+            spec = session.robot_spec
+            write_waypoints_csv(list(spec["state_names"]), list(spec["control_names"]), traj, path)
+        else:
+            from vadcli.exports import write_json
+
+            write_json(
+                summary
+                | {
+                    "states": traj.states.tolist(),
+                    "controls": traj.controls.tolist(),
+                    "dts": traj.dts.tolist(),
+                },
+                path,
+            )
+    if as_json:
+        _emit_json(summary)
+        return
+    v, a, d = mapped.vad.as_array()
+    pv, pa, pd = summary["perceived"]
+    solver = summary["solver"]
+    ok = "[green]reached the goal[/green]" if solver["success"] else "[red]did NOT reach the goal[/red]"
+    report.info(f'text      "{mapped.text}"')
+    report.info(f"VAD       V {v:+.2f}  A {a:+.2f}  D {d:+.2f}   from {mapped.source} ({mapped.backend})")
+    report.info(
+        f"perceived V {pv:+.2f}  A {pa:+.2f}  D {pd:+.2f}   (the simulated human's reading of the motion)"
+    )
+    report.info(
+        f"solver    {solver['status']}, {solver['iterations']} iterations, {ok}; {summary['duration_s']:.1f} s motion"
+    )
+    for path in outputs:
+        report.info(f"wrote     {path}")
+
+
 @app.command()
 def version() -> None:
     """Print vad's version."""
@@ -416,7 +557,13 @@ def _mount_sub_apps() -> None:
     except ImportError:  # pragma: no cover - the lexicon package is part of vad
         pass
     try:
-        from vadcli.cli_lm import lm_app  # type: ignore[import-not-found]
+        from vadcli.cli_eval import register
+
+        register(app)
+    except ImportError:  # pragma: no cover
+        pass
+    try:
+        from vadcli.cli_lm import lm_app
 
         app.add_typer(lm_app, name="lm", help="The EmoBank-tuned sentence model: train, evaluate, baselines.")
     except ImportError:

@@ -288,6 +288,10 @@ class Cassie:
         network_hidden=(16, 32),
     )
 
+    state_low = STATE_LOW
+    state_high = STATE_HIGH
+    control_bound = CONTROL_BOUND
+
     def __init__(self, parameters: CassieParameters | None = None) -> None:
         self.parameters = parameters or CassieParameters()
 

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import contextlib
 import getpass
 import os
+import signal
 import sys
-from collections.abc import Sequence
+import threading
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TextIO
+from typing import Any, TextIO
 
-from vadcli.errors import InvalidOptionError
+from vadcli.errors import InvalidOptionError, VadError
 from vadcli.labeller.language import TextToVad, default_text_to_vad
 from vadcli.labeller.store import LabelQueue, LabelStore
 
@@ -30,6 +33,36 @@ def full_screen_possible(stdin: TextIO, stdout: TextIO) -> bool:
     except (AttributeError, ValueError):
         return False
     return terminals and os.environ.get("TERM", "") not in ("", "dumb")
+
+
+def _flush_on_signals(store: LabelStore, app: Any) -> Callable[[], None]:
+    """A closed terminal (SIGHUP) or a polite kill (SIGTERM) first waits for the pending save.
+
+    SIGHUP then ends the process as it would have (the terminal is gone); SIGTERM quits the app
+    normally, which restores the terminal. Returns a function that puts the old handlers back.
+    """
+    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "SIGHUP"):
+        return lambda: None
+    previous: dict[int, Any] = {}
+
+    def on_signal(number: int, frame: Any) -> None:
+        # A failed save is already shown in the title bar; nothing more can be done here.
+        with contextlib.suppress(VadError):
+            store.flush(timeout=10.0)
+        if number == signal.SIGHUP:
+            signal.signal(number, signal.SIG_DFL)
+            signal.raise_signal(number)
+        else:
+            app.exit()
+
+    for number in (signal.SIGHUP, signal.SIGTERM):
+        previous[number] = signal.signal(number, on_signal)
+
+    def restore() -> None:
+        for number, handler in previous.items():
+            signal.signal(number, handler)
+
+    return restore
 
 
 def label_interactive(
@@ -81,11 +114,11 @@ def label_interactive(
         from vadcli.labeller.app import LabellerApp
 
         store.save_in_background()
+        app = LabellerApp(queue, robot=store.base.robot, text_to_vad=mapper, input_name=Path(input_path).name)
+        restore = _flush_on_signals(store, app)
         try:
-            app = LabellerApp(
-                queue, robot=store.base.robot, text_to_vad=mapper, input_name=Path(input_path).name
-            )
             app.run()
         finally:
+            restore()
             store.close()
     return len(store.own) - before

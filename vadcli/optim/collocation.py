@@ -4,21 +4,23 @@ One NLP is built per (robot, grid size, network architecture, solver options) an
 (start, goal, cones), alpha, the target VAD and the network weights are its *parameters*, so a new
 query or a retrained network re-solves the same NLP. Two stages per query:
 
-1. **base** (no style): warm-started from the robot's ``initial_guess`` (turn, then walk around the
-   cones), exact Hessian;
-2. **style**: ``base + alpha * C_style`` warm-started from the base solution (primal and dual,
-   ``warm_start_init_point``, small ``mu_init``).
+1. **base** (no style) from the robot's ``initial_guess`` (turn, then walk around the cones);
+2. **style**, ``base + alpha * C_style``, from the base solution (primal warm start; IPOPT's
+   ``warm_start_init_point`` with a small ``mu_init`` was measured 2-5x slower: the style gradient
+   moves the optimum far, and iterates pinned to the old active bounds then crawl).
 
 Decision vector ``w = [T, X_1..X_K (12 each), U_0..U_{K-1} (6 each), pool (2 H1, style only)]``; the
 start state X_0 is a parameter. Constraints: exact zero-order-hold dynamics (equalities), leg length,
-gait hull and cones (``g <= 0``), state/control/time bounds as variable bounds.
+gait hull and cones (``g <= 0``), state/control/time bounds as variable bounds. Exact Hessians.
 
-**Lifted pooling.** The network pools over all K waypoints, so the exact Hessian of the style cost is
-dense over every knot (about 1000 x 1000). We make the pooled vector a variable: ``m = mean_n h_n``
-and ``sum_n exp(h_n - s) = 1`` (i.e. ``s = logsumexp_n h_n``) are 2 H1 equality constraints whose
-Hessians are block-diagonal per waypoint; only the small head (2 H1 -> 3) is dense. The optimum is
-the same; the reported style cost is always the unlifted network's (``casadi_net``) at the returned
-trajectory. ``CollocationOptions.lift_pooling=False`` keeps the plain composition.
+**Lifted pooling** (``lifting="pool"``). The network pools over all K waypoints, so the Hessian of the
+plain composition is dense over every knot (about 1000 x 1000). We make the pooled quantities
+variables: ``m = mean_n h_n`` and ``q = sum_n exp(h_n - c)``, with ``c`` a parameter (the warm start's
+max over waypoints, so q lies in [1, K] and never overflows) and ``logsumexp_n h_n = c + log q``. The
+2 H1 pooling equalities have a Hessian that is block-diagonal per waypoint; we build it per waypoint
+(a 13 x 13 block over the waypoint's state and T) and assemble it, and only the small head
+(2 H1 -> 3) is dense. The optimum is the same; the reported style cost is always the plain network's
+(``casadi_net``) at the returned trajectory. ``lifting="none"`` keeps the plain composition.
 
 Every solve returns a ``SolveRecord``: IPOPT's return status (``"converged"`` only for
 ``Solve_Succeeded``), iterations, the largest constraint violation computed by the robot from the
@@ -45,9 +47,10 @@ from vadcli.model.style_net import Architecture, StyleTerm
 from vadcli.types import VAD, FloatArray, SolveRecord, Task, Trajectory
 
 DEFAULT_ALPHA = 1e5
-"""The release's style coefficient (style cost ``mean_d (f - e)^2`` is at most 4)."""
+"""The release's style coefficient (the style cost ``mean_d (f - e)^2`` is at most 4)."""
 
-Lifting = Literal["activations", "pool", "none"]
+Lifting = Literal["pool", "none"]
+Stage = Literal["base", "style"]
 
 _STATUS = {
     "Solve_Succeeded": "converged",
@@ -64,6 +67,9 @@ class CollocationRobot(Protocol):
     """What a robot offers this transcription (see robots.cassie.model.Cassie)."""
 
     parameters: Hashable
+    state_low: FloatArray
+    state_high: FloatArray
+    control_bound: float
 
     def validate_task(self, task: Task) -> None: ...
     def intervals(self, task: Task) -> int: ...
@@ -86,49 +92,46 @@ class CollocationOptions:
     """Solver settings. Those marked (built) are part of the NLP cache key."""
 
     max_iter_base: int = 1000
-    max_iter_style: int = 500
+    max_iter_style: int = 1000
     tolerance: float = 1e-6
-    """IPOPT ``tol`` (scaled NLP error) (built)."""
+    """IPOPT ``tol``, on the scaled NLP error (built)."""
     constraint_tolerance: float = 1e-8
     """IPOPT ``constr_viol_tol`` (unscaled) (built); success needs a violation <= 1e-6."""
     alpha: float | None = None
     """When set, overrides every StyleTerm's alpha (DEFAULT_ALPHA is the release's 1e5)."""
     print_level: int = 0
-    """IPOPT output (0 = silent) (built)."""
+    """IPOPT output, 0 = silent (built)."""
     hessian: Literal["exact", "limited-memory"] = "exact"
     """Hessian of the style stage (built); the base stage always uses the exact Hessian."""
-    lifting: Lifting = "activations"
-    """Which network quantities become NLP variables so the exact Hessian stays sparse (built)."""
-    warm_start_mu: float = 1e-4
-    """IPOPT ``mu_init`` for the warm-started style stage (built)."""
+    lifting: Lifting = "pool"
+    """Make the pooled vector a variable so the exact Hessian stays sparse (built)."""
+    style_mu_init: float = 0.1
+    """IPOPT ``mu_init`` of the style stage (built)."""
     linear_solver: str = "mumps"
     """(built)"""
-    ipopt_style: tuple[tuple[str, Any], ...] = ()
-    """Extra IPOPT options for the style stage, e.g. (("mu_strategy", "adaptive"),) (built)."""
     ipopt_base: tuple[tuple[str, Any], ...] = ()
-    """Extra IPOPT options for the base stage (built)."""
+    """Extra IPOPT options for the base stage, e.g. (("mu_strategy", "adaptive"),) (built)."""
+    ipopt_style: tuple[tuple[str, Any], ...] = ()
+    """Extra IPOPT options for the style stage (built)."""
 
     def __post_init__(self) -> None:
         if self.max_iter_base < 0 or self.max_iter_style < 0:
-            raise InvalidInputError("iteration caps must be >= 0")
-        if not (self.tolerance > 0 and self.constraint_tolerance > 0):
-            raise InvalidInputError("tolerances must be positive")
+            raise InvalidInputError(
+                f"iteration caps must be >= 0, got {self.max_iter_base} and {self.max_iter_style}"
+            )
+        if not (self.tolerance > 0 and self.constraint_tolerance > 0 and self.style_mu_init > 0):
+            raise InvalidInputError("tolerances and mu_init must be positive")
+        if self.alpha is not None and not (math.isfinite(self.alpha) and self.alpha >= 0):
+            raise InvalidInputError(f"alpha must be a finite number >= 0, got {self.alpha!r}")
 
-    def built(self) -> tuple[Any, ...]:
-        return (
-            self.tolerance,
-            self.constraint_tolerance,
-            self.print_level,
-            self.hessian,
-            self.lifting,
-            self.warm_start_mu,
-            self.linear_solver,
-            self.ipopt_style,
-            self.ipopt_base,
-        )
+    def built(self, stage: Stage) -> tuple[Any, ...]:
+        common = (self.tolerance, self.constraint_tolerance, self.print_level, self.linear_solver)
+        if stage == "base":
+            return (*common, self.max_iter_base, self.ipopt_base)
+        return (*common, self.max_iter_style, self.hessian, self.lifting, self.style_mu_init, self.ipopt_style)
 
 
-def _ipopt_options(options: CollocationOptions, stage: Literal["base", "style"]) -> dict[str, Any]:
+def _ipopt_options(options: CollocationOptions, stage: Stage) -> dict[str, Any]:
     opts: dict[str, Any] = {
         "print_time": False,
         "ipopt.print_level": options.print_level,
@@ -139,94 +142,103 @@ def _ipopt_options(options: CollocationOptions, stage: Literal["base", "style"])
         "ipopt.max_iter": options.max_iter_base if stage == "base" else options.max_iter_style,
     }
     if stage == "style":
-        opts.update(
-            {
-                "ipopt.warm_start_init_point": "yes",
-                "ipopt.mu_init": options.warm_start_mu,
-                "ipopt.warm_start_bound_push": 1e-8,
-                "ipopt.warm_start_bound_frac": 1e-8,
-                "ipopt.warm_start_mult_bound_push": 1e-8,
-                "ipopt.warm_start_slack_bound_push": 1e-8,
-                "ipopt.warm_start_slack_bound_frac": 1e-8,
-                "ipopt.hessian_approximation": options.hessian,
-            }
-        )
+        opts["ipopt.mu_init"] = options.style_mu_init
+        opts["ipopt.hessian_approximation"] = options.hessian
     extra = options.ipopt_style if stage == "style" else options.ipopt_base
     opts.update({f"ipopt.{name}": value for name, value in extra})
     return opts
 
 
-def _network_terms(
-    lifting: Lifting, architecture: Architecture, features: ca.SX, weights: ca.SX, target: ca.SX
-) -> tuple[ca.SX, ca.SX, list[ca.SX], ca.SX]:
-    """(lifted variables, shift parameters, extra equality blocks, style cost) for the network.
+# ----------------------------------------------------------------------------- derivatives
+def _triplet_sum(entries: dict[tuple[int, int], ca.SX], size: int) -> ca.SX:
+    if not entries:
+        return ca.SX(size, size)
+    rows, cols = zip(*entries.keys(), strict=True)
+    return ca.SX.triplet(list(rows), list(cols), ca.vertcat(*entries.values()), size, size)
 
-    "activations": variables a (H1 x K) = W_w x_n + b_w, m = mean_n elu(a_n), q = sum_n exp(elu(a_n) -
-    c) with c a parameter (the warm start's max), pooled = [m, c + log q]; every nonlinearity then
-    touches one variable or one waypoint, so the Hessian is (block-)diagonal except for the head.
-    "pool": only m and q are variables. "none": the plain composition (dense Hessian over all knots).
+
+def _pool_hessian(
+    robot: CollocationRobot,
+    architecture: Architecture,
+    steps: int,
+    states: ca.SX,
+    duration: ca.SX,
+    weights: ca.SX,
+    shift: ca.SX,
+    lam_mean: ca.SX,
+    lam_sum: ca.SX,
+    size: int,
+) -> ca.SX:
+    """Hessian of ``lam_mean . (m - mean h) + lam_sum . (q - sum exp(h - c))`` over the decision vector.
+
+    Each waypoint's h depends only on its own state and T, so the Hessian is a sum of 13 x 13 blocks,
+    derived once on a one-waypoint function and inlined per waypoint.
     """
-    steps = features.shape[0]
     width = architecture.waypoint_hidden
-    w = casadi_net.unflatten_weights(architecture, weights)
-    if lifting == "none":
-        style = casadi_net.style_cost_expression(architecture, features, weights, target)
-        return ca.SX.sym("lifted", 0), ca.SX.sym("shift", 0), [], style
-    shift = ca.SX.sym("shift", width)
-    mean = ca.SX.sym("mean", width)
-    sum_exp = ca.SX.sym("sum_exp", width)
-    extra = []
-    if lifting == "activations":
-        activation = ca.SX.sym("activation", width, steps)
-        linear = ca.mtimes(w["waypoint.weight"], features.T) + ca.repmat(w["waypoint.bias"], 1, steps)
-        extra.append(ca.vec(activation - linear))
-        hidden = casadi_net.elu(activation)
-        lifted = ca.vertcat(ca.vec(activation), mean, sum_exp)
-    else:
-        hidden = casadi_net.waypoint_hidden(architecture, features, w)
-        lifted = ca.vertcat(mean, sum_exp)
-    extra.append(mean - ca.sum2(hidden) / steps)
-    extra.append(sum_exp - ca.sum2(ca.exp(hidden - ca.repmat(shift, 1, steps))))
-    pooled = ca.vertcat(mean, shift + ca.log(sum_exp))
-    style = casadi_net.cost_from_output(
-        architecture, casadi_net.output_from_pool(architecture, pooled, w), target
+    state = ca.SX.sym("x", 12)
+    time_total = ca.SX.sym("T")
+    mu = ca.SX.sym("mu", width)
+    nu = ca.SX.sym("nu", width)
+    c = ca.SX.sym("c", width)
+    w = ca.SX.sym("w", weights.numel())
+    hidden = casadi_net.waypoint_hidden(
+        architecture, robot.casadi_features(state, time_total / steps), casadi_net.unflatten_weights(architecture, w)
     )
-    return lifted, shift, extra, style
+    lagrangian = -ca.dot(mu, hidden) / steps - ca.dot(nu, ca.exp(hidden - c))
+    local = ca.vertcat(time_total, state)
+    block = ca.Function("pool_block", [local, mu, nu, c, w], [ca.hessian(lagrangian, local)[0]])
+    pattern = block.sparsity_out(0)
+    block_rows, block_cols = pattern.get_triplet()
+    entries: dict[tuple[int, int], ca.SX] = {}
+    for n in range(steps):
+        value = block(ca.vertcat(duration, states[:, n]), lam_mean, lam_sum, shift, weights)
+        index = [0, *range(1 + 12 * n, 13 + 12 * n)]
+        for k, (r, col) in enumerate(zip(block_rows, block_cols, strict=True)):
+            key = (index[r], index[col])
+            entries[key] = entries[key] + value.nz[k] if key in entries else value.nz[k]
+    return _triplet_sum(entries, size)
 
 
-def _blockwise_derivatives(
-    decision: ca.SX, parameters: ca.SX, objective: ca.SX, blocks_eq: list[ca.SX], blocks_le: list[ca.SX]
-) -> dict[str, ca.Function]:
+@dataclass(frozen=True)
+class _Pieces:
+    """The symbolic NLP before derivatives."""
+
+    decision: ca.SX
+    parameters: ca.SX
+    objective: ca.SX
+    equalities: list[ca.SX]
+    inequalities: list[ca.SX]
+    lam_f: ca.SX
+    lam_g: ca.SX
+
+
+def _jacobian_and_hessian(pieces: _Pieces, extra_hessian: ca.SX | None) -> dict[str, ca.Function]:
     """Constraint Jacobian and Lagrangian Hessian assembled block by block.
 
-    CasADi colours the whole Jacobian at once; the pooling rows are dense over every knot and the
-    final time's column is dense over every row, which makes that colouring take ~10 s. Per block it
-    is well under a second (the dense rows go by reverse mode).
+    CasADi colours the whole Jacobian at once; the pooling rows are dense over every knot and the final
+    time's column is dense over every row, which makes that colouring take ~10 s. Per block it is well
+    under a second. ``extra_hessian`` is added (the pooling blocks, whose terms are then left out here).
     """
-    g = ca.vertcat(*blocks_eq, *blocks_le)
-    jacobian = ca.vertcat(*[ca.jacobian(block, decision) for block in [*blocks_eq, *blocks_le]])
-    lam_f = ca.SX.sym("lam_f")
-    lam_g = ca.SX.sym("lam_g", g.numel())
-    blocks = [*blocks_eq, *blocks_le]
-    offsets = np.cumsum([0, *(int(b.numel()) for b in blocks)])
-    base_terms = lam_f * objective
-    hessian = None
-    for block, lo, hi in zip(blocks, offsets[:-1], offsets[1:], strict=True):
-        term = ca.dot(lam_g[int(lo) : int(hi)], block)
-        if int(hi) - int(lo) < 100:
-            part = ca.hessian(term, decision)[0]
-            hessian = part if hessian is None else hessian + part
-        else:
-            base_terms = base_terms + term
-    full = ca.hessian(base_terms, decision)[0]
-    hessian = full if hessian is None else full + hessian
+    blocks = [*pieces.equalities, *pieces.inequalities]
+    g = ca.vertcat(*blocks)
+    jacobian = ca.vertcat(*[ca.jacobian(block, pieces.decision) for block in blocks])
+    lagrangian = pieces.lam_f * pieces.objective
+    offset = 0
+    for index, block in enumerate(blocks):
+        rows = int(block.numel())
+        is_pool = extra_hessian is not None and index in (1, 2)
+        if not is_pool:
+            lagrangian = lagrangian + ca.dot(pieces.lam_g[offset : offset + rows], block)
+        offset += rows
+    hessian = ca.hessian(lagrangian, pieces.decision)[0]
+    if extra_hessian is not None:
+        hessian = hessian + extra_hessian
+    inputs = [pieces.decision, pieces.parameters]
     return {
-        "jac_g": ca.Function(
-            "nlp_jac_g", [decision, parameters], [g, jacobian], ["x", "p"], ["g", "jac_g_x"]
-        ),
+        "jac_g": ca.Function("nlp_jac_g", inputs, [g, jacobian], ["x", "p"], ["g", "jac_g_x"]),
         "hess_lag": ca.Function(
             "nlp_hess_l",
-            [decision, parameters, lam_f, lam_g],
+            [*inputs, pieces.lam_f, pieces.lam_g],
             [ca.triu(hessian)],
             ["x", "p", "lam_f", "lam_g"],
             ["triu_hess_gamma_x_x"],
@@ -243,96 +255,107 @@ class CollocationProblem:
         steps: int,
         architecture: Architecture | None,
         options: CollocationOptions,
-        stage: Literal["base", "style"],
+        stage: Stage,
     ) -> None:
         start = time.perf_counter()
         self.steps = steps
         self.architecture = architecture
         self.stage = stage
-        n_state, n_control = 12, 6
+        self.lifting: Lifting = options.lifting if architecture is not None else "none"
         duration = ca.SX.sym("T")
-        states = ca.SX.sym("X", n_state, steps)
-        controls = ca.SX.sym("U", n_control, steps)
+        states = ca.SX.sym("X", 12, steps)
+        controls = ca.SX.sym("U", 6, steps)
         task_vector = ca.SX.sym("task", 18)
         alpha = ca.SX.sym("alpha")
         target = ca.SX.sym("target", 3)
-        n_weights = casadi_net.weight_count(architecture) if architecture else 0
-        weights = ca.SX.sym("weights", n_weights)
+        weights = ca.SX.sym("weights", casadi_net.weight_count(architecture) if architecture else 0)
+        width = architecture.waypoint_hidden if architecture and self.lifting == "pool" else 0
+        shift = ca.SX.sym("shift", width)
+        mean = ca.SX.sym("mean", width)
+        sum_exp = ca.SX.sym("sum_exp", width)
         knots = ca.horzcat(task_vector[:12], states)
         dt = duration / steps
 
-        blocks_eq = [ca.vec(robot.casadi_dynamics(knots, controls, dt))]
-        inequalities = robot.casadi_inequalities(knots, task_vector)
-        blocks_le = [ca.vec(v) for v in inequalities.values()]
+        equalities = [ca.vec(robot.casadi_dynamics(knots, controls, dt))]
+        inequalities = [ca.vec(v) for v in robot.casadi_inequalities(knots, task_vector).values()]
         objective = robot.casadi_base_cost(duration, knots, controls, task_vector)
-        lifted = ca.SX.sym("lifted", 0)
-        shift = ca.SX.sym("shift", 0)
-        self.lifting = options.lifting if architecture is not None else "none"
         if architecture is not None:
             features = robot.casadi_features(states, dt)
-            lifted, shift, extra, style = _network_terms(
-                self.lifting, architecture, features, weights, target
-            )
-            blocks_eq += extra
+            if self.lifting == "pool":
+                w = casadi_net.unflatten_weights(architecture, weights)
+                hidden = casadi_net.waypoint_hidden(architecture, features, w)
+                equalities.append(mean - ca.sum2(hidden) / steps)
+                equalities.append(sum_exp - ca.sum2(ca.exp(hidden - ca.repmat(shift, 1, steps))))
+                pooled = ca.vertcat(mean, shift + ca.log(sum_exp))
+                output = casadi_net.output_from_pool(architecture, pooled, w)
+                style = casadi_net.cost_from_output(architecture, output, target)
+            else:
+                style = casadi_net.style_cost_expression(architecture, features, weights, target)
             objective = objective + alpha * style
 
-        self.n_equalities = int(sum(b.numel() for b in blocks_eq))
-        g = ca.vertcat(*blocks_eq, *blocks_le)
-        self.n_constraints = int(g.numel())
-        decision = ca.vertcat(duration, ca.vec(states), ca.vec(controls), lifted)
+        decision = ca.vertcat(duration, ca.vec(states), ca.vec(controls), mean, sum_exp)
         parameters = ca.vertcat(task_vector, alpha, target, weights, shift)
+        g = ca.vertcat(*equalities, *inequalities)
         self.n_decision = int(decision.numel())
-        self.n_lifted = int(lifted.numel())
-        self.n_dynamics = 12 * steps
-        nlp = {"x": decision, "p": parameters, "f": objective, "g": g}
+        self.n_constraints = int(g.numel())
+        self.n_equalities = int(sum(int(b.numel()) for b in equalities))
+        self.n_lifted = 2 * width
         solver_options = _ipopt_options(options, stage)
-        if len(blocks_eq) > 1:
-            solver_options.update(
-                _blockwise_derivatives(decision, parameters, objective, blocks_eq, blocks_le)
+        if self.lifting == "pool" and options.hessian == "exact":
+            assert architecture is not None
+            pieces = _Pieces(
+                decision, parameters, objective, equalities, inequalities, ca.SX.sym("lam_f"), ca.SX.sym("lam_g", g.numel())
             )
-        self.solver = ca.nlpsol(f"cassie_{stage}_{steps}", "ipopt", nlp, solver_options)
-        self.lbg = np.concatenate(
-            [np.zeros(self.n_equalities), np.full(self.n_constraints - self.n_equalities, -np.inf)]
-        )
+            n_dyn = 12 * steps
+            lam_mean = pieces.lam_g[n_dyn : n_dyn + width]
+            lam_sum = pieces.lam_g[n_dyn + width : n_dyn + 2 * width]
+            extra = _pool_hessian(
+                robot, architecture, steps, states, duration, weights, shift, lam_mean, lam_sum, self.n_decision
+            )
+            solver_options.update(_jacobian_and_hessian(pieces, extra))
+        elif self.lifting == "pool":
+            pieces = _Pieces(
+                decision, parameters, objective, equalities, inequalities, ca.SX.sym("lam_f"), ca.SX.sym("lam_g", 0)
+            )
+            blocks = [*equalities, *inequalities]
+            jacobian = ca.vertcat(*[ca.jacobian(block, decision) for block in blocks])
+            solver_options["jac_g"] = ca.Function(
+                "nlp_jac_g", [decision, parameters], [g, jacobian], ["x", "p"], ["g", "jac_g_x"]
+            )
+        nlp = {"x": decision, "p": parameters, "f": objective, "g": g}
+        self.solver = ca.nlpsol(f"{stage}_{steps}", "ipopt", nlp, solver_options)
+        self.lbg = np.concatenate([np.zeros(self.n_equalities), np.full(self.n_constraints - self.n_equalities, -np.inf)])
         self.ubg = np.zeros(self.n_constraints)
-        self.functions = ca.Function(
-            "nlp", [decision, parameters], [objective, g, ca.gradient(objective, decision)]
+        # (x, p) -> (f, g, grad f): the NLP's functions, for checks (e.g. finite at the warm start).
+        self.evaluate = ca.Function(
+            "evaluate", [decision, parameters], [objective, g, ca.gradient(objective, decision)], ["x", "p"], ["f", "g", "grad_f"]
         )
         self.activation_function: ca.Function | None = None
         if architecture is not None:
             features_in = ca.SX.sym("features", steps, architecture.feature_dim)
             w = casadi_net.unflatten_weights(architecture, weights)
-            activation = ca.mtimes(w["waypoint.weight"], features_in.T) + ca.repmat(
-                w["waypoint.bias"], 1, steps
+            self.activation_function = ca.Function(
+                "hidden", [features_in, weights], [casadi_net.waypoint_hidden(architecture, features_in, w)]
             )
-            self.activation_function = ca.Function("activation", [features_in, weights], [activation])
+        self.state_low = np.asarray(robot.state_low, dtype=np.float64)
+        self.state_high = np.asarray(robot.state_high, dtype=np.float64)
+        self.control_bound = float(robot.control_bound)
         self.build_time_s = time.perf_counter() - start
 
     # ------------------------------------------------------------------------------- packing
     def lifted_start(self, features: FloatArray, weights: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """(lifted variables, shift parameter) consistent with a trajectory's features.
-
-        shift = max_n h_n per hidden unit, so the lifted sums of exp(h - shift) lie in [1, K].
-        """
+        """(pooled variables [m, q], shift c = max_n h_n) consistent with a trajectory's features."""
         if self.lifting == "none":
             return np.zeros(0), np.zeros(0)
         assert self.activation_function is not None
-        activation = np.asarray(self.activation_function(features, weights))
-        hidden = np.where(activation > 0, activation, np.expm1(np.minimum(activation, 0.0)))
+        hidden = np.asarray(self.activation_function(features, weights))
         shift = hidden.max(axis=1)
-        pooled = [hidden.mean(axis=1), np.exp(hidden - shift[:, None]).sum(axis=1)]
-        if self.lifting == "activations":
-            pooled.insert(0, activation.T.reshape(-1))
-        return np.concatenate(pooled), shift
+        return np.concatenate([hidden.mean(axis=1), np.exp(hidden - shift[:, None]).sum(axis=1)]), shift
 
-    def pack(self, trajectory: Trajectory, pooled: FloatArray | None = None) -> FloatArray:
-        parts = [
-            [trajectory.duration_s],
-            trajectory.states[1:].reshape(-1),
-            trajectory.controls.reshape(-1),
-        ]
+    def pack(self, trajectory: Trajectory, lifted: FloatArray | None = None) -> FloatArray:
+        parts = [[trajectory.duration_s], trajectory.states[1:].reshape(-1), trajectory.controls.reshape(-1)]
         if self.n_lifted:
-            parts.append(np.zeros(self.n_lifted) if pooled is None else pooled)
+            parts.append(np.zeros(self.n_lifted) if lifted is None else lifted)
         return np.concatenate(parts)
 
     def unpack(self, x: FloatArray, task: Task, start: FloatArray) -> Trajectory:
@@ -342,24 +365,31 @@ class CollocationProblem:
         controls = x[1 + 12 * steps : 1 + 18 * steps].reshape(steps, 6)
         return Trajectory(task=task, states=states, controls=controls, dts=np.full(steps, duration / steps))
 
-    def bounds(self, robot: Any, task: Task) -> tuple[FloatArray, FloatArray]:
-        from robots.cassie.model import CONTROL_BOUND, STATE_HIGH, STATE_LOW
-
-        t_min, t_max = robot.time_bounds(task)
-        steps = self.steps
-        low = np.concatenate([[t_min], np.tile(STATE_LOW, steps), np.full(6 * steps, -CONTROL_BOUND)])
-        high = np.concatenate([[t_max], np.tile(STATE_HIGH, steps), np.full(6 * steps, CONTROL_BOUND)])
-        if self.n_lifted:
-            assert self.architecture is not None
-            width = self.architecture.waypoint_hidden
-            low = np.concatenate([low, np.full(self.n_lifted - width, -np.inf), np.full(width, 1e-8)])
-            high = np.concatenate([high, np.full(self.n_lifted, np.inf)])
+    def bounds(self, time_bounds: tuple[float, float]) -> tuple[FloatArray, FloatArray]:
+        steps, width = self.steps, self.n_lifted // 2
+        low = np.concatenate(
+            [
+                [time_bounds[0]],
+                np.tile(self.state_low, steps),
+                np.full(6 * steps, -self.control_bound),
+                np.full(width, -np.inf),
+                np.full(width, 1e-8),
+            ]
+        )
+        high = np.concatenate(
+            [[time_bounds[1]], np.tile(self.state_high, steps), np.full(6 * steps, self.control_bound), np.full(2 * width, np.inf)]
+        )
         return low, high
+
+    def parameters(
+        self, task_vector: FloatArray, alpha: float, target: FloatArray, weights: FloatArray, shift: FloatArray
+    ) -> FloatArray:
+        return np.concatenate([task_vector, [alpha], target, weights, shift])
 
 
 @dataclass
 class NLPCache:
-    """Built problems keyed by (robot parameters, grid size, architecture, stage, built options)."""
+    """Built problems keyed by (robot, its parameters, grid size, architecture, stage, built options)."""
 
     problems: dict[tuple[Any, ...], CollocationProblem] = field(default_factory=dict)
     builds: int = 0
@@ -371,9 +401,9 @@ class NLPCache:
         steps: int,
         architecture: Architecture | None,
         options: CollocationOptions,
-        stage: Literal["base", "style"],
+        stage: Stage,
     ) -> CollocationProblem:
-        key = (type(robot).__name__, robot.parameters, steps, architecture, stage, options.built())
+        key = (type(robot).__name__, robot.parameters, steps, architecture, stage, options.built(stage))
         problem = self.problems.get(key)
         if problem is None:
             problem = CollocationProblem(robot, steps, architecture, options, stage)
@@ -389,39 +419,41 @@ class NLPCache:
 
 
 DEFAULT_CACHE = NLPCache()
+"""The process-wide cache ``plan_cassie`` uses unless given another."""
 
 
 @dataclass(frozen=True)
 class _Solved:
     trajectory: Trajectory
     record: SolveRecord
-    x: FloatArray
-    lam_x: FloatArray
-    lam_g: FloatArray
     note: str | None
 
 
-def _record_dict(record: SolveRecord) -> dict[str, Any]:
-    return asdict(record)
+_STYLE_FUNCTIONS: dict[tuple[Architecture, int], ca.Function] = {}
 
 
-def _style_inputs(
-    style: StyleTerm | None, options: CollocationOptions
-) -> tuple[float, FloatArray, FloatArray]:
-    if style is None:
-        return 0.0, np.zeros(3), np.zeros(0)
-    alpha = float(options.alpha if options.alpha is not None else style.alpha)
-    if not (math.isfinite(alpha) and alpha >= 0):
-        raise InvalidInputError(f"alpha must be a finite number >= 0, got {alpha!r}")
-    if style.architecture.kind == "vad":
-        if style.target is None:
-            raise InvalidInputError("a style term of kind 'vad' needs a target VAD")
-        target = np.asarray(style.target, dtype=np.float64).reshape(-1)
-        if target.shape != (3,):
-            raise InvalidInputError(f"style target must have 3 values, got {target.size}")
-    else:
-        target = np.zeros(3)
-    return alpha, target, casadi_net.flatten_weights(style.architecture, style.weights)
+def evaluate_style_cost(
+    robot: CollocationRobot, trajectory: Trajectory, style: StyleTerm, weights: FloatArray | None = None
+) -> float:
+    """The plain network's style cost of a trajectory (without alpha)."""
+    key = (style.architecture, trajectory.steps)
+    function = _STYLE_FUNCTIONS.get(key)
+    if function is None:
+        function = casadi_net.casadi_style_function(style.architecture, trajectory.steps)
+        _STYLE_FUNCTIONS[key] = function
+    flat = casadi_net.flatten_weights(style.architecture, style.weights) if weights is None else weights
+    return float(function(robot.features(trajectory), flat, _style_target(style)))
+
+
+def _style_target(style: StyleTerm) -> FloatArray:
+    if style.architecture.kind == "cost":
+        return np.zeros(3)
+    if style.target is None:
+        raise InvalidInputError("a style term of kind 'vad' needs a target VAD")
+    target = np.asarray(style.target, dtype=np.float64).reshape(-1)
+    if target.shape != (3,) or not np.all(np.isfinite(target)):
+        raise InvalidInputError(f"a style target needs 3 finite values, got {style.target!r}")
+    return target
 
 
 def _solve(
@@ -430,84 +462,36 @@ def _solve(
     task: Task,
     x0: FloatArray,
     parameters: FloatArray,
-    warm: _Solved | None,
     style: StyleTerm | None,
     weights: FloatArray,
-    target: FloatArray,
 ) -> _Solved:
-    low, high = problem.bounds(robot, task)
+    low, high = problem.bounds(robot.time_bounds(task))
     x0 = np.clip(x0, low, high)
-    arguments: dict[str, Any] = {
-        "x0": x0,
-        "p": parameters,
-        "lbx": low,
-        "ubx": high,
-        "lbg": problem.lbg,
-        "ubg": problem.ubg,
-    }
-    if warm is not None:
-        lam_x = np.zeros(problem.n_decision)
-        lam_x[: warm.lam_x.size] = warm.lam_x
-        lam_g = np.zeros(problem.n_constraints)
-        # The style NLP inserts the pooling equalities after the dynamics equalities.
-        dynamics = problem.n_dynamics
-        lam_g[:dynamics] = warm.lam_g[:dynamics]
-        lam_g[problem.n_equalities :] = warm.lam_g[dynamics:]
-        arguments["lam_x0"] = lam_x
-        arguments["lam_g0"] = lam_g
     start_time = time.perf_counter()
-    result = problem.solver(**arguments)
+    result = problem.solver(x0=x0, p=parameters, lbx=low, ubx=high, lbg=problem.lbg, ubg=problem.ubg)
     wall = time.perf_counter() - start_time
     stats = problem.solver.stats()
     x = np.asarray(result["x"], dtype=np.float64).reshape(-1)
-    start_state = parameters[:12]
     note = None
     if np.all(np.isfinite(x)):
-        trajectory = problem.unpack(x, task, start_state)
+        trajectory = problem.unpack(x, task, parameters[:12])
     else:
         note = "IPOPT's last iterate was not finite; the trajectory is the warm start"
-        trajectory = problem.unpack(x0, task, start_state)
-        x = x0
+        trajectory = problem.unpack(x0, task, parameters[:12])
     return_status = str(stats.get("return_status", "unknown"))
-    status = _STATUS.get(return_status, return_status.lower())
     violation = robot.constraint_violation(trajectory)
     reached = robot.success_error(trajectory) <= 0.0
     ipopt_success = bool(stats.get("success", False)) and note is None
-    style_cost = float("nan")
-    if style is not None:
-        style_cost = evaluate_style_cost(robot, trajectory, style, weights, target)
     record = SolveRecord(
-        status=status,
+        status=_STATUS.get(return_status, return_status.lower()),
         iterations=int(stats.get("iter_count", 0)),
         constraint_violation=float(violation),
         wall_time_s=wall,
         success=bool(ipopt_success and violation <= 1e-6 and reached),
         objective=float(result["f"]),
-        style_cost=style_cost,
+        style_cost=float("nan") if style is None else evaluate_style_cost(robot, trajectory, style, weights),
     )
-    return _Solved(
-        trajectory=trajectory,
-        record=record,
-        x=x,
-        lam_x=np.asarray(result["lam_x"]).reshape(-1),
-        lam_g=np.asarray(result["lam_g"]).reshape(-1),
-        note=note,
-    )
-
-
-_STYLE_FUNCTIONS: dict[tuple[Architecture, int], ca.Function] = {}
-
-
-def evaluate_style_cost(
-    robot: CollocationRobot, trajectory: Trajectory, style: StyleTerm, weights: FloatArray, target: FloatArray
-) -> float:
-    """The (unlifted) network's style cost of a trajectory, without alpha."""
-    key = (style.architecture, trajectory.steps)
-    function = _STYLE_FUNCTIONS.get(key)
-    if function is None:
-        function = casadi_net.casadi_style_function(style.architecture, trajectory.steps)
-        _STYLE_FUNCTIONS[key] = function
-    return float(function(robot.features(trajectory), weights, target))
+    return _Solved(trajectory=trajectory, record=record, note=note)
 
 
 def plan_cassie(
@@ -522,24 +506,31 @@ def plan_cassie(
     """Optimise one trajectory per (task, style): base solve, then (if a style is given) style solve.
 
     Each returned Trajectory's ``solve`` is the final stage's record; ``meta["base_solve"]`` holds the
-    base record as a dict; ``target`` is the style's target VAD (kind "vad"). Base solutions are
-    shared between queries with the same task.
+    base record as a dict (its ``style_cost`` scored under the query's style); ``target`` is the
+    style's target VAD (kind "vad"). Base solutions are shared between queries with the same task.
     """
     if len(tasks) != len(styles):
         raise InvalidInputError(f"got {len(tasks)} tasks but {len(styles)} styles; they must pair up")
     cache = DEFAULT_CACHE if cache is None else cache
+    feature_count = len(getattr(getattr(robot, "spec", None), "feature_names", ())) or None
     bases: dict[str, _Solved] = {}
     out: list[Trajectory] = []
     for index, (task, style) in enumerate(zip(tasks, styles, strict=True)):
         robot.validate_task(task)
-        alpha, target, weights = _style_inputs(style, options)
-        if style is not None and style.architecture.feature_dim != len(
-            robot.features(robot.initial_guess(task))[0]
-        ):
-            raise InvalidInputError(
-                f"the network expects {style.architecture.feature_dim} features per waypoint, "
-                f"the robot gives {len(robot.features(robot.initial_guess(task))[0])}"
-            )
+        alpha = 0.0
+        weights = np.zeros(0)
+        target = np.zeros(3)
+        if style is not None:
+            alpha = float(options.alpha if options.alpha is not None else style.alpha)
+            if not (math.isfinite(alpha) and alpha >= 0):
+                raise InvalidInputError(f"alpha must be a finite number >= 0, got {alpha!r}")
+            if feature_count is not None and style.architecture.feature_dim != feature_count:
+                raise InvalidInputError(
+                    f"the network expects {style.architecture.feature_dim} features per waypoint, "
+                    f"the robot gives {feature_count}"
+                )
+            target = _style_target(style)
+            weights = casadi_net.flatten_weights(style.architecture, style.weights)
         steps = robot.intervals(task)
         task_vector = robot.task_vector(task)
         key = task.to_json()
@@ -547,19 +538,15 @@ def plan_cassie(
         if base is None:
             problem = cache.get(robot, steps, None, options, "base")
             guess = robot.initial_guess(task)
-            parameters = np.concatenate([task_vector, [0.0], np.zeros(3)])
-            base = _solve(robot, problem, task, problem.pack(guess), parameters, None, None, weights, target)
+            parameters = problem.parameters(task_vector, 0.0, np.zeros(3), np.zeros(0), np.zeros(0))
+            base = _solve(robot, problem, task, problem.pack(guess), parameters, None, weights)
             bases[key] = base
         base_record = base.record
         if style is not None:
-            # The base record's style cost: how the base solution scores under this style.
             base_record = SolveRecord(
-                **{
-                    **asdict(base.record),
-                    "style_cost": evaluate_style_cost(robot, base.trajectory, style, weights, target),
-                }
+                **{**asdict(base.record), "style_cost": evaluate_style_cost(robot, base.trajectory, style, weights)}
             )
-        meta: dict[str, Any] = {"base_solve": _record_dict(base_record)}
+        meta: dict[str, Any] = {"base_solve": asdict(base_record)}
         if base.note:
             meta["base_note"] = base.note
         if style is None:
@@ -567,9 +554,8 @@ def plan_cassie(
         else:
             problem = cache.get(robot, steps, style.architecture, options, "style")
             lifted, shift = problem.lifted_start(robot.features(base.trajectory), weights)
-            x0 = problem.pack(base.trajectory, lifted)
-            parameters = np.concatenate([task_vector, [alpha], target, weights, shift])
-            solved = _solve(robot, problem, task, x0, parameters, base, style, weights, target)
+            parameters = problem.parameters(task_vector, alpha, target, weights, shift)
+            solved = _solve(robot, problem, task, problem.pack(base.trajectory, lifted), parameters, style, weights)
             final, record = solved.trajectory, solved.record
             meta["alpha"] = alpha
             if solved.note:

@@ -362,6 +362,7 @@ def write_session(session: Session, path: str | Path, *, inputs: Sequence[str | 
     try:
         with h5py.File(temp_name, "w", track_order=True) as handle:
             _write(handle, session)
+        os.chmod(temp_name, 0o666 & ~_umask())
         os.replace(temp_name, target)
     except OSError as error:
         reason = "disk full" if error.errno == errno.ENOSPC else (error.strerror or _first_line(error))
@@ -369,6 +370,12 @@ def write_session(session: Session, path: str | Path, *, inputs: Sequence[str | 
     finally:
         if os.path.exists(temp_name):
             os.unlink(temp_name)
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def _same_file(a: Path, b: Path) -> bool:
