@@ -35,6 +35,9 @@ format: $(STAMP)
 	$(BIN)/ruff format vadcli robots lexicon tests benchmarks
 	$(BIN)/ruff check --fix vadcli robots lexicon tests benchmarks
 
+default-models: $(STAMP)
+	$(BIN)/python -m vadcli.default_models --robot vacuumbot
+
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks.run
 

@@ -75,7 +75,9 @@ async def _labeller_screenshot(session_path: Path, out_dir: Path) -> list[Path]:
         store = LabelStore.open(session_path, Path(folder) / "labels.h5", labeller="alice")
         queue = LabelQueue(store)
         queue.accept(make_label(queue.items[0].uid, VAD(0.4, 0.6, 0.2), labeller="alice"))
-        app = LabellerApp(queue, robot="vacuumbot", text_to_vad=default_text_to_vad(), input_name="queries.h5")
+        app = LabellerApp(
+            queue, robot="vacuumbot", text_to_vad=default_text_to_vad(), input_name="queries.h5"
+        )
         async with app.run_test(size=(110, 36)) as pilot:
             await pilot.pause(0.3)
             await pilot.press("slash", *"cheerful", "enter")
@@ -145,7 +147,9 @@ def save_screenshots(out_dir: Path) -> list[Path]:
 
 
 # ------------------------------------------------------------------------------------ bench
-async def _bench_app(session_path: Path, answers: int, size: tuple[int, int], look_s: float) -> dict[str, Any]:
+async def _bench_app(
+    session_path: Path, answers: int, size: tuple[int, int], look_s: float
+) -> dict[str, Any]:
     from vadcli.labeller.app import LabellerApp
     from vadcli.labeller.language import WordLexiconTextToVad
     from vadcli.labeller.store import LabelQueue, LabelStore
