@@ -700,3 +700,85 @@ def test_write_mp4(tmp_path: Path) -> None:
     frames, _ = imageio_ffmpeg.count_frames_and_secs(str(path))
     assert frames == 21 + 5
     assert write_motion(vacuumbot_trajectory(0), tmp_path / "m.png").read_bytes()[:4] == b"\x89PNG"
+
+
+# ------------------------------------------------------------------------------------ vad evaluate
+def _evaluation_setup(emotions: int = 4) -> tuple[object, list[object], list[StoredTrajectory]]:
+    from vadcli.evaluation import EvaluationItem
+    from vadcli.session.model import ModelRecord
+
+    model = ModelRecord(
+        method="ours", robot="vacuumbot", architecture={}, networks={"vad": {"w": np.zeros(1)}}
+    )
+    items, stored = [], []
+    for index, emotion in enumerate(EMOTIONS[:emotions]):
+        trajectory = vacuumbot_trajectory(index)
+        items.append(EvaluationItem(emotion, trajectory.task, 0, likert=True, choice=True))
+        stored.append(
+            StoredTrajectory(trajectory=trajectory, features=ROBOT.features(trajectory), origin="evaluate")
+        )
+    return model, items, stored
+
+
+def test_human_evaluation_in_the_app_makes_the_same_metrics_file(tmp_path: Path) -> None:
+    """`vadcli.evaluation.score` with a person answering in one app session, as the simulated human
+    would (ratings rounded to whole points): same metrics layout, same Top-1 / Top-2."""
+    pytest.importorskip("textual")
+    from vadcli.evaluation import EvaluationOptions, SimulatedEvaluator, score
+
+    model, items, stored = _evaluation_setup()
+    simulated = SimulatedEvaluator(ROBOT)
+    expected = score(model, items, stored, simulated, 4, 1, 0, EvaluationOptions())  # type: ignore[arg-type]
+    human = HumanEvaluator(
+        plain=False, answers_path=tmp_path / "answers.jsonl", evaluator="eve", animation_fps=10.0
+    )
+    asked: list[str] = []
+
+    def drive(app) -> None:  # type: ignore[no-untyped-def]
+        async def main() -> None:
+            async with app.run_test(size=(90, 28)) as pilot:
+                for _ in range(200):
+                    await pilot.pause(0.02)
+                    question = app.current
+                    if question is None:
+                        if len(asked) == 8:
+                            break
+                        continue
+                    asked.append(question.key)
+                    if question.kind == "likert":
+                        rating = simulated.likert(question.trajectory, question.emotion_a, question.emotion_b)
+                        await pilot.press(str(round(rating)), "enter")
+                    else:
+                        first, second = simulated.choose(question.trajectory, question.emotions)[:2]
+                        numbers = [str(question.emotions.index(e) + 1) for e in (first, second)]
+                        await pilot.press(*numbers, "enter")
+                await pilot.pause(0.2)
+
+        asyncio.run(main())
+
+    human._run_app = drive  # type: ignore[method-assign]
+    result = human.run(
+        lambda evaluator: score(model, items, stored, evaluator, 4, 1, 0, EvaluationOptions())  # type: ignore[arg-type]
+    )
+    assert len(asked) == 8 and len(set(asked)) == 8
+    assert result.summary.keys() == expected.summary.keys()
+    assert result.summary["evaluator"] == "eve"
+    for metric in ("top1", "top2"):
+        assert result.summary["overall"][metric] == expected.summary["overall"][metric]
+    for mine, theirs in zip(result.records, expected.records, strict=True):
+        assert mine.offered == theirs.offered and mine.rating == round(theirs.rating or 0)
+    assert len(AnswerLog(tmp_path / "answers.jsonl").answers) == 8
+
+
+def test_human_evaluation_in_plain_mode_through_score(tmp_path: Path) -> None:
+    from vadcli.evaluation import EvaluationOptions, score
+
+    model, items, stored = _evaluation_setup(emotions=2)
+    # With two emotions "1" answers both kinds: a Likert 1 ("clearly sadness"), or the first offered.
+    human = HumanEvaluator(plain=True, stdin=io.StringIO("1\n" * 4), stdout=io.StringIO(), motion="none")
+    result = human.run(
+        lambda evaluator: score(model, items, stored, evaluator, 2, 1, 0, EvaluationOptions())  # type: ignore[arg-type]
+    )
+    qualities = {record.emotion: record.quality for record in result.records}
+    assert qualities == {"sadness": 7.0, "joy": 1.0}  # 1 means "clearly sadness": right for sadness only
+    assert all(record.choices[0] == record.offered[0] for record in result.records)

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from vadcli import __version__
+from vadcli import __version__, defaults
 
 if TYPE_CHECKING:
     from vadcli.console import RichReporter
@@ -100,9 +100,13 @@ def query(
     round_index: Annotated[
         int | None, typer.Option("--round", help="Round number (default: from labels).")
     ] = None,
-    alpha: Annotated[float, typer.Option(help="Style weight against the base cost.")] = 100.0,
-    style_iterations: Annotated[int, typer.Option(help="Iteration cap of the style solve.")] = 300,
-    base_iterations: Annotated[int, typer.Option(help="Iteration cap of the base solve.")] = 100,
+    alpha: Annotated[float, typer.Option(help="Style weight against the base cost.")] = defaults.ALPHA,
+    style_iterations: Annotated[
+        int, typer.Option(help="Iteration cap of the style solve.")
+    ] = defaults.STYLE_ITERATIONS,
+    base_iterations: Annotated[
+        int, typer.Option(help="Iteration cap of the base solve.")
+    ] = defaults.BASE_ITERATIONS,
     lexicon: Annotated[str | None, typer.Option(help="Lexicon for the emotive distribution.")] = None,
     seed: Seed = 0,
     as_json: AsJson = False,
@@ -286,8 +290,10 @@ def generate(
     tasks: Annotated[int, typer.Option(help="Number of random tasks.")] = 1,
     start: Annotated[float | None, typer.Option(help="VacuumBot start x (px), with --dust.")] = None,
     dust: Annotated[float | None, typer.Option(help="VacuumBot dust x (px), with --start.")] = None,
-    alpha: Annotated[float, typer.Option(help="Style weight.")] = 100.0,
-    style_iterations: Annotated[int, typer.Option(help="Iteration cap of the style solve.")] = 300,
+    alpha: Annotated[float, typer.Option(help="Style weight.")] = defaults.ALPHA,
+    style_iterations: Annotated[
+        int, typer.Option(help="Iteration cap of the style solve.")
+    ] = defaults.STYLE_ITERATIONS,
     gif: Annotated[
         Path | None, typer.Option(help="Also write an animated GIF of the first trajectory.")
     ] = None,

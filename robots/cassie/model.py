@@ -173,6 +173,16 @@ class CassieParameters:
     terminal_velocity_weight: float = 1e4
     step_heading: Literal["yaw", "roll"] = "yaw"
     """Angle that rotates the touchdown step into the world ("roll" reproduces the release's bug)."""
+    phases: int | None = None
+    """Stance phases (6 intervals each) for every task; None: the release's 6 round(2 t_min / 0.3)
+    intervals, 13 to 17 phases on the sampler's tasks, i.e. up to 5 NLPs to build. A fixed count (15
+    gives dt 0.044 to 0.058 s at T = 2 t_min) means one NLP for all tasks."""
+
+    def __post_init__(self) -> None:
+        if self.phases is not None and not 1 <= self.phases <= 200:
+            raise InvalidInputError(f"phases must lie in [1, 200], got {self.phases}")
+        if self.step_heading not in ("yaw", "roll"):
+            raise InvalidInputError(f"step_heading must be 'yaw' or 'roll', got {self.step_heading!r}")
 
 
 class _NumpyOps:
@@ -353,9 +363,13 @@ class Cassie:
         if not 0.1 <= distance <= 10.0:
             raise InvalidInputError(f"cassie goal must lie 0.1 to 10 m from the start, got {distance:.3g} m")
         if cones.shape != (N_CONES, 2) or not np.all(np.isfinite(cones)):
-            raise InvalidInputError(f"cassie cones must be {N_CONES} finite [x, y] pairs, got {params['cones']!r}")
+            raise InvalidInputError(
+                f"cassie cones must be {N_CONES} finite [x, y] pairs, got {params['cones']!r}"
+            )
         if np.any(np.abs(cones) > STATE_HIGH[0]):
-            raise InvalidInputError(f"cassie cones must lie within +-{STATE_HIGH[0]:g} m, got {cones.tolist()}")
+            raise InvalidInputError(
+                f"cassie cones must lie within +-{STATE_HIGH[0]:g} m, got {cones.tolist()}"
+            )
         if not (math.isfinite(start_yaw) and abs(start_yaw) <= math.pi):
             raise InvalidInputError(f"cassie start_yaw must lie in [-pi, pi], got {start_yaw!r}")
 
@@ -372,7 +386,9 @@ class Cassie:
         return t_min, 4.0 * t_min
 
     def intervals(self, task: Task) -> int:
-        """K = 6 round(2 t_min / 0.3): the grid size (78 to 102 for the sampler's tasks)."""
+        """K = 6 round(2 t_min / 0.3) (78 to 102 for the sampler's tasks), or 6 ``phases``."""
+        if self.parameters.phases is not None:
+            return STEPS_PER_PHASE * self.parameters.phases
         t_min, _ = self.time_bounds(task)
         return STEPS_PER_PHASE * max(1, round(2.0 * t_min / PHASE_DURATION))
 
@@ -431,7 +447,9 @@ class Cassie:
         for position, velocity in zip(POSITION_ROWS, VELOCITY_ROWS, strict=True):
             states[:, velocity] = np.gradient(states[:, position], dt)
         states[:, VELOCITY_ROWS] = np.clip(
-            states[:, VELOCITY_ROWS], 0.95 * STATE_LOW[list(VELOCITY_ROWS)], 0.95 * STATE_HIGH[list(VELOCITY_ROWS)]
+            states[:, VELOCITY_ROWS],
+            0.95 * STATE_LOW[list(VELOCITY_ROWS)],
+            0.95 * STATE_HIGH[list(VELOCITY_ROWS)],
         )
         states[0] = start
         states[-1, VELOCITY_ROWS] = 0.0
@@ -461,7 +479,7 @@ class Cassie:
         The first foot is under the start; foot j >= 1 lands at knot 6j.
         """
         steps = states.shape[0] - 1
-        touchdown = states[STEPS_PER_PHASE : steps : STEPS_PER_PHASE][: phase_count(steps) - 1].T
+        touchdown = states[STEPS_PER_PHASE:steps:STEPS_PER_PHASE][: phase_count(steps) - 1].T
         feet = self._feet(touchdown, states[0, :2], _NumpyOps)
         return np.stack(feet, axis=1)
 
@@ -491,14 +509,17 @@ class Cassie:
         stance = np.repeat(feet, STEPS_PER_PHASE, axis=0)[:steps]
         leg = (knots[0] - stance[:, 0]) ** 2 + (knots[1] - stance[:, 1]) ** 2 + knots[2] ** 2 - LEG_LENGTH**2
         cone_rows = [
-            1.0 - ((knots[0] - cx) ** 2 + (knots[1] - cy) ** 2) / CONE_RADIUS**2 for cx, cy in self.cones(task)
+            1.0 - ((knots[0] - cx) ** 2 + (knots[1] - cy) ** 2) / CONE_RADIUS**2
+            for cx, cy in self.cones(task)
         ]
         return {
             "dynamics": np.abs(states[1:] - predicted).reshape(-1),
             "start": np.abs(states[0] - self.initial_state(task)),
             "uniform_grid": np.abs(dts - duration / steps),
             "time": np.array([t_min - duration, duration - t_max]),
-            "state_bounds": np.concatenate([(STATE_LOW - states[1:]).reshape(-1), (states[1:] - STATE_HIGH).reshape(-1)]),
+            "state_bounds": np.concatenate(
+                [(STATE_LOW - states[1:]).reshape(-1), (states[1:] - STATE_HIGH).reshape(-1)]
+            ),
             "control_bounds": (np.abs(controls) - CONTROL_BOUND).reshape(-1),
             "leg_length": leg,
             "hull": np.concatenate(hull_rows(knots, _NumpyOps)),
@@ -536,7 +557,9 @@ class Cassie:
         position, velocity = list(POSITION_ROWS), list(VELOCITY_ROWS)
         before = knots[:, :-1]
         after = knots[:, 1:]
-        residual_position = after[position, :] - before[position, :] - dt * before[velocity, :] - 0.5 * dt**2 * controls
+        residual_position = (
+            after[position, :] - before[position, :] - dt * before[velocity, :] - 0.5 * dt**2 * controls
+        )
         residual_velocity = after[velocity, :] - before[velocity, :] - dt * controls
         return ca.vertcat(residual_position, residual_velocity)
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 from robots import load_robot
+from vadcli import defaults
 from vadcli.console import NULL_REPORTER, Reporter
 from vadcli.errors import InvalidOptionError
 from vadcli.evaluation import EvaluationOptions, EvaluationResult, Evaluator, evaluate, make_evaluator
@@ -27,9 +28,9 @@ class EvaluateOptions:
     seed: int = 0
     evaluator: str = "simulated"
     reuse: bool = False
-    alpha: float = 100.0
-    base_iterations: int = 100
-    style_iterations: int = 300
+    alpha: float = defaults.ALPHA
+    base_iterations: int = defaults.BASE_ITERATIONS
+    style_iterations: int = defaults.STYLE_ITERATIONS
 
     def __post_init__(self) -> None:
         check_seed(self.seed)

@@ -37,7 +37,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from vadcli import __version__
+from vadcli import __version__, defaults
 from vadcli.console import NULL_REPORTER, Reporter
 from vadcli.errors import InvalidOptionError, OutputError, SessionFileError
 from vadcli.executors import Executor, single_thread_torch
@@ -69,9 +69,9 @@ class RunSettings:
     """M: evaluation tasks per emotion."""
     reuse: bool = False
     """Ask the choice question of the Likert trajectories (halves the evaluation's optimisations)."""
-    alpha: float = 100.0
-    base_iterations: int = 100
-    style_iterations: int = 300
+    alpha: float = defaults.ALPHA
+    base_iterations: int = defaults.BASE_ITERATIONS
+    style_iterations: int = defaults.STYLE_ITERATIONS
     train_iterations: int = 3000
     robot: str = "vacuumbot"
     combine_batches: bool = True

@@ -8,6 +8,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from robots import load_robot
+from vadcli import defaults
 from vadcli.commands.query import plan_trajectories
 from vadcli.console import NULL_REPORTER, Reporter
 from vadcli.errors import InvalidOptionError
@@ -19,9 +20,9 @@ from vadcli.types import VAD, Task
 
 @dataclass(frozen=True)
 class GenerateOptions:
-    alpha: float = 100.0
-    base_iterations: int = 100
-    style_iterations: int = 300
+    alpha: float = defaults.ALPHA
+    base_iterations: int = defaults.BASE_ITERATIONS
+    style_iterations: int = defaults.STYLE_ITERATIONS
     task_seed: int = 0
     tasks: int = 1
 

@@ -9,6 +9,7 @@ import numpy as np
 
 from robots import load_robot
 from robots.base import TorchRobot
+from vadcli import defaults
 from vadcli.console import NULL_REPORTER, Reporter
 from vadcli.errors import InvalidInputError, InvalidOptionError
 from vadcli.model.style_net import StyleTerm
@@ -26,9 +27,9 @@ class QueryOptions:
     seed: int = 0
     round: int | None = None
     """Defaults to one more than the largest round in the label files."""
-    alpha: float = 100.0
-    base_iterations: int = 100
-    style_iterations: int = 300
+    alpha: float = defaults.ALPHA
+    base_iterations: int = defaults.BASE_ITERATIONS
+    style_iterations: int = defaults.STYLE_ITERATIONS
     evaluation_emotions: int = 6
     lexicon: str | None = None
     emotive_threshold: float = 0.7
@@ -64,7 +65,12 @@ def plan_trajectories(
     if robot.spec.backend == "torch":
         from vadcli.optim.shooting import PlanOptions, plan
 
-        options = PlanOptions(alpha=alpha, base_iterations=base_iterations, style_iterations=style_iterations)
+        options = PlanOptions(
+            alpha=alpha,
+            base_iterations=base_iterations,
+            style_iterations=style_iterations,
+            restarts=defaults.RESTARTS,
+        )
         with report.progress(description, total=1.0) as bar:
 
             def progress(done: int, total: int) -> None:

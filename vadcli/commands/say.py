@@ -7,6 +7,7 @@ from typing import Any
 
 from lexicon.text import TextVAD, text_to_vad
 from robots import load_robot
+from vadcli import defaults
 from vadcli.commands import generate
 from vadcli.console import NULL_REPORTER, Reporter
 from vadcli.queries import QueryTarget
@@ -18,8 +19,8 @@ from vadcli.types import Task
 class SayOptions:
     robot: str = "vacuumbot"
     task_seed: int = 0
-    alpha: float = 100.0
-    style_iterations: int = 300
+    alpha: float = defaults.ALPHA
+    style_iterations: int = defaults.STYLE_ITERATIONS
     lexicon: str | None = None
 
 

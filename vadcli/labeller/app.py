@@ -21,7 +21,12 @@ from vadcli.errors import VadError
 from vadcli.labeller.language import TextToVad
 from vadcli.labeller.plain import try_numbers
 from vadcli.labeller.store import LabelQueue, make_label
-from vadcli.labeller.terminal_render import AnimationPreparer, TerminalAnimation, picture_description
+from vadcli.labeller.terminal_render import (
+    AnimationPreparer,
+    TerminalAnimation,
+    picture_description,
+    preferred_rows,
+)
 from vadcli.labeller.widgets import AnimationView, HelpScreen, VadSlider, playback_text
 from vadcli.session.model import StoredTrajectory
 from vadcli.types import VAD
@@ -115,7 +120,9 @@ class LabellerApp(App[None]):
     # ------------------------------------------------------------------------------ layout
     def compose(self) -> ComposeResult:
         yield Static(id="title")
-        yield AnimationView(id="animation")
+        yield AnimationView(
+            id="animation", rows_for_width=lambda columns: preferred_rows(self.robot, columns)
+        )
         yield Static(id="playback")
         yield Static(
             Text(

@@ -15,6 +15,7 @@ from typing import Any, TextIO
 from vadcli.errors import InvalidOptionError, VadError
 from vadcli.labeller.language import TextToVad, default_text_to_vad
 from vadcli.labeller.store import LabelQueue, LabelStore
+from vadcli.labeller.terminal_render import DEFAULT_FPS, AnimationPreparer
 
 
 def default_labeller() -> str:
@@ -78,6 +79,7 @@ def label_interactive(
     motion: str = "gif",
     motion_dir: Path | None = None,
     lexicon: str | None = None,
+    fps: float = DEFAULT_FPS,
     argv: Sequence[str] = (),
 ) -> int:
     """Label the input's unlabelled queries by hand, saving ``output_path`` after every answer.
@@ -85,7 +87,8 @@ def label_interactive(
     Resumes from ``output_path`` when it exists and holds the same trajectories. ``plain`` (or streams
     that are not terminals) prompts line by line on ``stdin``/``stdout``; ``motion`` (``gif``, ``strip``,
     ``none``) is how plain mode shows each motion, written into ``motion_dir`` (default: a temporary
-    folder). Returns the number of labels this run added to the output (less the ones it undid).
+    folder); ``fps`` is how many frames per second of motion the app draws (lower it over a slow
+    connection). Returns the number of labels this run added to the output (less the ones it undid).
     """
     if str(input_path) == "-":
         raise InvalidOptionError(
@@ -114,7 +117,13 @@ def label_interactive(
         from vadcli.labeller.app import LabellerApp
 
         store.save_in_background()
-        app = LabellerApp(queue, robot=store.base.robot, text_to_vad=mapper, input_name=Path(input_path).name)
+        app = LabellerApp(
+            queue,
+            robot=store.base.robot,
+            text_to_vad=mapper,
+            input_name=Path(input_path).name,
+            preparer=AnimationPreparer(store.base.robot, fps=fps),
+        )
         restore = _flush_on_signals(store, app)
         try:
             app.run()

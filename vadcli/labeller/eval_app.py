@@ -6,9 +6,13 @@ Each answer is appended to the ``AnswerLog`` (fsynced) the moment it is confirme
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
+import threading
 import time
-from collections.abc import Sequence
-from typing import ClassVar
+from asyncio import Future
+from collections.abc import Callable, Sequence
+from typing import Any, ClassVar
 
 from rich.text import Text
 from textual.app import App, ComposeResult
@@ -16,8 +20,15 @@ from textual.binding import Binding, BindingType
 from textual.widgets import Footer, Static
 
 from vadcli.errors import InvalidInputError
-from vadcli.labeller.human_eval import LIKERT_POINTS, AnswerLog, Question, choice_answer, likert_answer
-from vadcli.labeller.terminal_render import AnimationPreparer
+from vadcli.labeller.human_eval import (
+    LIKERT_POINTS,
+    Answer,
+    AnswerLog,
+    Question,
+    choice_answer,
+    likert_answer,
+)
+from vadcli.labeller.terminal_render import DEFAULT_FPS, AnimationPreparer, TerminalAnimation, preferred_rows
 from vadcli.labeller.widgets import AnimationView, HelpScreen, playback_text
 
 EVAL_HELP = """[b]vad evaluate — human[/b]
@@ -63,31 +74,43 @@ class EvaluationApp(App[None]):
         *,
         evaluator: str = "human",
         preparer: AnimationPreparer | None = None,
+        work: Callable[[], None] | None = None,
+        fps: float = DEFAULT_FPS,
     ) -> None:
+        """Ask ``questions``, then exit; or, with ``work``, run ``work`` in a helper thread and ask the
+        questions it sends through ``ask`` until it ends."""
         super().__init__()
         self.questions = list(questions)
         self.answer_log = log
         self.evaluator = evaluator
-        robot = self.questions[0].trajectory.task.robot if self.questions else "vacuumbot"
-        self.preparer = preparer or AnimationPreparer(robot)
+        self._preparer = preparer
+        self.fps = fps
+        self.work = work
         self.index = 0
         self.picked: list[str] = []
         self.rating: int | None = None
         self.started = time.monotonic()
         self.asked_at = time.monotonic()
         self.motion_numbers: dict[str, int] = {}
+        self.waiting: list[Future[Answer]] = []
+        """Futures of questions sent by ``ask``, answered in order."""
+        self.progress = "preparing the evaluation …"
         self._bars = ("", "")
         for question in self.questions:
             self.motion_numbers.setdefault(question.uid, len(self.motion_numbers) + 1)
 
     def compose(self) -> ComposeResult:
         yield Static(id="title")
-        yield AnimationView(id="animation")
+        yield AnimationView(id="animation", rows_for_width=self._rows_for_width)
         yield Static(id="playback")
         yield Static(id="question")
         yield Static(id="choices")
         yield Static(id="status")
         yield Footer()
+
+    def _rows_for_width(self, columns: int) -> int | None:
+        question = self.current or (self.questions[0] if self.questions else None)
+        return preferred_rows(question.trajectory.task.robot, columns) if question is not None else None
 
     @property
     def view(self) -> AnimationView:
@@ -97,12 +120,48 @@ class EvaluationApp(App[None]):
     def current(self) -> Question | None:
         return self.questions[self.index] if self.index < len(self.questions) else None
 
+    def preparer(self, robot: str) -> AnimationPreparer:
+        if self._preparer is None:
+            self._preparer = AnimationPreparer(robot, fps=self.fps)
+        return self._preparer
+
     def on_mount(self) -> None:
         self.set_interval(0.1, self._update_bars)
         self.call_after_refresh(self._show, True)
+        if self.work is not None:
+            threading.Thread(target=self._run_work, name="vad-evaluation", daemon=True).start()
+
+    def _run_work(self) -> None:
+        assert self.work is not None
+        try:
+            self.work()
+        finally:
+            with contextlib.suppress(RuntimeError):  # the app has already closed
+                self.call_from_thread(self.exit)
 
     def on_unmount(self) -> None:
-        self.preparer.close()
+        if self._preparer is not None:
+            self._preparer.close()
+        for future in self.waiting:
+            if not future.done():
+                future.cancel()
+
+    # ------------------------------------------------------------------------------ questions
+    async def ask(self, question: Question) -> Answer:
+        """Queue a question from the work thread (through ``call_from_thread``) and wait for its answer."""
+        future: Future[Answer] = asyncio.get_running_loop().create_future()
+        self.questions.append(question)
+        self.waiting.append(future)
+        self.motion_numbers.setdefault(question.uid, len(self.motion_numbers) + 1)
+        if self.index == len(self.questions) - 1:
+            self._show(True)
+        return await future
+
+    def show_progress(self, message: str) -> None:
+        self.progress = message
+        if self.current is None:
+            self.view.show_message(message)
+            self._status(message)
 
     def _cells(self) -> tuple[int, int]:
         return max(16, self.view.size.width), max(4, self.view.size.height)
@@ -111,19 +170,40 @@ class EvaluationApp(App[None]):
         question = self.current
         self.picked, self.rating = [], None
         if question is None:
-            self.exit()
+            if self.work is None:
+                self.exit()
+                return
+            self.view.show_message(self.progress)
+            self.query_one("#question", Static).update("")
+            self.query_one("#choices", Static).update("")
+            self._update_bars()
             return
         columns, rows = self._cells()
+        preparer = self.preparer(question.trajectory.task.robot)
         if new_motion or self.view.animation is None or self.view.animation.key != question.uid:
-            self.view.show(self.preparer.get(question.uid, question.trajectory, columns, rows))
+            future = preparer.request(question.uid, question.trajectory, columns, rows)
+            if future.done():
+                self.view.show(future.result())
+            else:
+                self.view.show_message("drawing the motion …")
+                future.add_done_callback(lambda done: self._from_pool(question.uid, done))
         for later in self.questions[self.index + 1 :]:
             if later.uid != question.uid:
-                self.preparer.request(later.uid, later.trajectory, columns, rows)
+                preparer.request(later.uid, later.trajectory, columns, rows)
                 break
         self.asked_at = time.monotonic()
         self.query_one("#question", Static).update(question.prompt)
         self._update_choices()
         self._update_bars()
+
+    def _from_pool(self, uid: str, done: Future[TerminalAnimation] | Any) -> None:
+        with contextlib.suppress(RuntimeError):
+            self.call_from_thread(self._motion_ready, uid, done)
+
+    def _motion_ready(self, uid: str, done: Any) -> None:
+        question = self.current
+        if question is not None and question.uid == uid and not done.cancelled():
+            self.view.show(done.result())
 
     def _update_choices(self) -> None:
         question = self.current
@@ -226,6 +306,8 @@ class EvaluationApp(App[None]):
             self._status(str(error), error=True)
             return
         self.answer_log.append(answer)
+        if self.work is not None and self.index < len(self.waiting) and not self.waiting[self.index].done():
+            self.waiting[self.index].set_result(answer)  # the work thread goes on
         self.index += 1
         following = self.current
         self._status("saved")

@@ -1,14 +1,21 @@
 """Human evaluation (SPEC §6): a person answers the Likert and top-1 / top-2 questions.
 
-``HumanEvaluator`` implements the evaluator protocol of ``vadcli.evaluation`` —
-``likert(trajectory, emotion_a, emotion_b) -> float`` (1..7, "is this more B than A?") and
-``choose(trajectory, emotions) -> list[str]`` (ranked: the emotion shown most first, then the second;
-the rest follow in the order given) — in the textual app or in plain mode.
+``HumanEvaluator`` implements ``vadcli.evaluation.Evaluator`` — ``likert(trajectory, emotion_a,
+emotion_b) -> float`` (1..7, "is this more B than A?") and ``choose(trajectory, emotions) -> list[str]``
+(ranked: the emotion shown most first, then the second; the rest follow in the order offered) — in the
+textual app or, with ``plain=True`` (or without a terminal), on plain lines.
 
-Random order: ``ask_all(questions)`` asks a whole evaluation up front, its trajectories shuffled with
-the evaluator's seed (each trajectory's Likert question, then its choice question, while its motion
-plays), and the protocol calls that follow are answered from those answers. A protocol call whose
-question was not asked up front is asked on its own.
+``vadcli.evaluation.ask`` already puts the questions in a seeded random order and offers the emotions
+in a random order; the person sees exactly that. To keep one full-screen session for a whole
+evaluation, run it inside ``HumanEvaluator.run``::
+
+    human = HumanEvaluator(answers_path="eval.answers.jsonl", evaluator="alice")
+    session, result = human.run(lambda ev: run_result(model, options, evaluator=ev, report=human.reporter()))
+
+In app mode ``run`` shows the app in this (main) thread and runs the evaluation in a helper thread;
+each ``likert``/``choose`` call waits for the person's answer in the app, and the reporter's messages
+and progress (trajectory optimisation) appear in the app. ``ask_all(questions)`` asks a given list in
+one sitting instead (its trajectories shuffled, each trajectory's questions together).
 
 Nothing is lost: every answer is appended to ``answers_path`` (JSON lines, flushed and fsynced) as
 soon as it is given; a later run with the same file reuses the answers it holds and asks the rest.
@@ -16,21 +23,31 @@ soon as it is given; a later run with the same file reuses the answers it holds 
 
 from __future__ import annotations
 
+import concurrent.futures
+import contextlib
 import json
 import os
 import random
 import sys
+import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, TextIO
+from typing import TYPE_CHECKING, Any, Literal, TextIO, TypeVar
 
+from vadcli.console import NULL_REPORTER, Reporter
 from vadcli.errors import Interrupted, InvalidInputError, SessionFileError
+from vadcli.labeller.terminal_render import DEFAULT_FPS
 from vadcli.session.model import now_iso, trajectory_uid
 from vadcli.types import Trajectory
 
+if TYPE_CHECKING:
+    from vadcli.labeller.eval_app import EvaluationApp
+
 LIKERT_POINTS = 7
+Result = TypeVar("Result")
 
 
 @dataclass(frozen=True)
@@ -212,17 +229,13 @@ def evaluation_questions(
     return questions
 
 
-Asker = Callable[[Sequence[Question], AnswerLog], None]
-"""Asks every question not yet in the log, appending each answer as it is given."""
-
-
 class HumanEvaluator:
     """A person as the evaluator of ``vad evaluate`` (textual app, or plain lines with ``plain=True``)."""
 
     def __init__(
         self,
         *,
-        plain: bool = False,
+        plain: bool | None = None,
         stdin: TextIO | None = None,
         stdout: TextIO | None = None,
         answers_path: str | Path | None = None,
@@ -230,19 +243,23 @@ class HumanEvaluator:
         seed: int = 0,
         motion: str = "gif",
         motion_dir: Path | None = None,
-        asker: Asker | None = None,
+        animation_fps: float = DEFAULT_FPS,
     ) -> None:
-        self.evaluator = evaluator
+        """``plain``: True for plain lines, False for the app, None (default) for the app when both
+        streams are terminals. ``motion``/``motion_dir``: how plain mode shows motions (``gif``,
+        ``strip`` or ``none``). ``animation_fps``: frames per second drawn for the app's animations."""
+        self.name = evaluator
+        """Recorded as the evaluator of the results (``Evaluator.name``)."""
         self.rng = random.Random(seed)
         self.log = AnswerLog(Path(answers_path) if answers_path is not None else None)
         self.stdin = stdin or sys.stdin
         self.stdout = stdout or sys.stdout
-        if asker is not None:
-            self._asker = asker
-        elif plain or not _terminals(self.stdin, self.stdout):
-            self._asker = self._plain_asker(motion, motion_dir)
-        else:
-            self._asker = self._app_asker()
+        self.plain = not _terminals(self.stdin, self.stdout) if plain is None else plain
+        self.motion = motion
+        self.motion_dir = motion_dir
+        self.animation_fps = animation_fps
+        self._app: EvaluationApp | None = None
+        self._lock = threading.Lock()
 
     # ------------------------------------------------------------------------------ protocol
     def likert(self, trajectory: Trajectory, emotion_a: str, emotion_b: str) -> float:
@@ -251,13 +268,44 @@ class HumanEvaluator:
         return float(answer.rating)
 
     def choose(self, trajectory: Trajectory, emotions: Sequence[str]) -> list[str]:
-        question = Question.choose(trajectory, emotions)
-        return list(self._answer(question).ranking)
+        return list(self._answer(Question.choose(trajectory, emotions)).ranking)
 
+    # ------------------------------------------------------------------------------ sittings
     def ask_all(self, questions: Sequence[Question]) -> dict[str, Answer]:
         """Ask every question not answered yet, trajectories in random order; all answers by key."""
         self._ask(random_order(questions, self.rng))
         return {q.key: self.log.answers[q.key] for q in questions}
+
+    def run(self, work: Callable[[HumanEvaluator], Result]) -> Result:
+        """``work(self)`` with the interface open for all its questions (see the module docstring)."""
+        if self.plain:
+            return work(self)
+        from vadcli.labeller.eval_app import EvaluationApp
+
+        outcome: dict[str, Any] = {}
+
+        def body() -> None:
+            try:
+                outcome["result"] = work(self)
+            except BaseException as error:  # handed to the main thread below
+                outcome["error"] = error
+
+        app = EvaluationApp([], self.log, evaluator=self.name, work=body, fps=self.animation_fps)
+        self._app = app
+        try:
+            self._run_app(app)
+        finally:
+            self._app = None
+        if "result" in outcome:
+            return outcome["result"]  # type: ignore[no-any-return]
+        error = outcome.get("error")
+        if isinstance(error, Exception) and not isinstance(error, Interrupted | _AppClosed):
+            raise error
+        raise Interrupted(self._stopped_message())
+
+    def reporter(self, fallback: Reporter = NULL_REPORTER) -> Reporter:
+        """A reporter for the work inside ``run``: shown in the app, or ``fallback`` in plain mode."""
+        return _AppReporter(self) if not self.plain else fallback
 
     @property
     def answers(self) -> dict[str, Answer]:
@@ -266,44 +314,95 @@ class HumanEvaluator:
     # ------------------------------------------------------------------------------ asking
     def _answer(self, question: Question) -> Answer:
         found = self.log.get(question.key)
-        if found is None:
-            self._ask([question])
-            found = self.log.get(question.key)
-            assert found is not None
+        if found is not None:
+            return found
+        app = self._app
+        if app is not None and threading.current_thread() is not threading.main_thread():
+            try:
+                answer: Answer = app.call_from_thread(app.ask, question)  # type: ignore[arg-type]
+                return answer
+            except (RuntimeError, _AppClosed, concurrent.futures.CancelledError):
+                raise _AppClosed() from None
+        self._ask([question])
+        found = self.log.get(question.key)
+        assert found is not None
         return found
 
     def _ask(self, questions: Sequence[Question]) -> None:
         todo = [q for q in questions if q.key not in self.log]
         if todo:
-            self._asker(todo, self.log)
+            if self.plain:
+                run_plain_evaluation(
+                    todo,
+                    self.log,
+                    evaluator=self.name,
+                    stdin=self.stdin,
+                    stdout=self.stdout,
+                    motion=self.motion,
+                    motion_dir=self.motion_dir,
+                )
+            else:
+                from vadcli.labeller.eval_app import EvaluationApp
+
+                self._run_app(EvaluationApp(todo, self.log, evaluator=self.name, fps=self.animation_fps))
         missing = [q for q in questions if q.key not in self.log]
         if missing:
-            where = f"; answers so far are in {self.log.path}, run again to go on" if self.log.path else ""
-            raise Interrupted(
-                f"evaluation stopped with {len(missing)} of {len(questions)} questions unanswered{where}"
-            )
+            raise Interrupted(self._stopped_message(len(missing), len(questions)))
 
-    def _plain_asker(self, motion: str, motion_dir: Path | None) -> Asker:
-        def ask(questions: Sequence[Question], log: AnswerLog) -> None:
-            run_plain_evaluation(
-                questions,
-                log,
-                evaluator=self.evaluator,
-                stdin=self.stdin,
-                stdout=self.stdout,
-                motion=motion,
-                motion_dir=motion_dir,
-            )
+    def _run_app(self, app: EvaluationApp) -> None:
+        """Run the app in this thread until it exits (tests drive it headless instead)."""
+        app.run()
 
-        return ask
+    def _stopped_message(self, missing: int | None = None, total: int | None = None) -> str:
+        counts = f" with {missing} of {total} questions unanswered" if missing is not None else ""
+        where = f"; the {len(self.log.answers)} answers so far are in {self.log.path}, run again to go on"
+        return f"evaluation stopped{counts}{where if self.log.path else ''}"
 
-    def _app_asker(self) -> Asker:
-        def ask(questions: Sequence[Question], log: AnswerLog) -> None:
-            from vadcli.labeller.eval_app import EvaluationApp
 
-            EvaluationApp(questions, log, evaluator=self.evaluator).run()
+class _AppClosed(Exception):
+    """The app closed while a question waited for its answer."""
 
-        return ask
+
+class _AppTask:
+    def __init__(self, reporter: _AppReporter, description: str, total: float) -> None:
+        self.reporter = reporter
+        self.description = description
+        self.total = total
+        self.completed = 0.0
+
+    def advance(self, amount: float = 1.0) -> None:
+        self.update(self.completed + amount)
+
+    def update(self, completed: float, total: float | None = None) -> None:
+        self.completed = completed
+        if total is not None:
+            self.total = total
+        self.reporter.info(f"{self.description}: {self.completed:g} of {self.total:g}")
+
+
+class _AppReporter:
+    """Reporter whose messages go to the evaluation app's status line (from any thread)."""
+
+    def __init__(self, evaluator: HumanEvaluator) -> None:
+        self.evaluator = evaluator
+
+    def info(self, message: str) -> None:
+        app = self.evaluator._app
+        if app is not None:
+            with contextlib.suppress(RuntimeError):  # the app is not running (yet or any more)
+                app.call_from_thread(app.show_progress, message)
+
+    def warn(self, message: str) -> None:
+        self.info(f"warning: {message}")
+
+    def show(self, renderable: Any) -> None:
+        pass
+
+    @contextmanager
+    def progress(self, description: str, total: float) -> Iterator[_AppTask]:
+        task = _AppTask(self, description, total)
+        self.info(f"{description} …")
+        yield task
 
 
 def _terminals(stdin: TextIO, stdout: TextIO) -> bool:

@@ -64,24 +64,37 @@ CHANNEL_RGBS = (
 
 
 # ------------------------------------------------------------------------------------ drawers
+def _without_band(
+    draw_frame: Callable[..., Image.Image], band_rgb: tuple[int, int, int], band_share: float
+) -> FrameDrawer:
+    """A drawer from a renderer whose frames start with a caption band of ``band_rgb`` (about
+    ``band_share`` of the height, at least 16 px): draw taller by the band, then cut it off (the app
+    shows the time and progress itself)."""
+
+    def drawer(trajectory: Trajectory, time_s: float, size: tuple[int, int]) -> Image.Image:
+        width, height = size
+        render_width = max(width, MIN_RENDER_SIZE[0])
+        render_height = max(height, MIN_RENDER_SIZE[1] - 16)
+        band_guess = max(16, round(render_height * band_share * 1.15)) + 1
+        full = draw_frame(trajectory, time_s, size=(render_width, render_height + band_guess)).convert("RGB")
+        column = np.asarray(full)[:, 0, :]
+        band = 0
+        while band < column.shape[0] and tuple(int(v) for v in column[band]) == band_rgb:
+            band += 1
+        # The band's lower edge is antialiased: drop one more row.
+        body = full.crop((0, min(band + 1, full.height - 1), full.width, full.height))
+        if body.size != (width, height):
+            body = body.resize((width, height), Image.Resampling.BOX)
+        return body
+
+    return drawer
+
+
 def _vacuumbot_frame(trajectory: Trajectory, time_s: float, size: tuple[int, int]) -> Image.Image:
-    """VacuumBot's side view without the caption band: drawn taller by about the band, then cut."""
+    """VacuumBot's side view (``vadcli.render.vacuumbot``) without its caption band."""
     from vadcli.render.vacuumbot import BAND_RGB, draw_frame
 
-    width, height = size
-    render_width = max(width, MIN_RENDER_SIZE[0])
-    render_height = max(height, MIN_RENDER_SIZE[1] - 16)
-    band_guess = max(16, round(render_height * 0.137)) + 1
-    full = draw_frame(trajectory, time_s, size=(render_width, render_height + band_guess))
-    column = np.asarray(full)[:, 0, :]
-    band = 0
-    while band < column.shape[0] and tuple(int(v) for v in column[band]) == BAND_RGB:
-        band += 1
-    # The band's lower edge is antialiased: drop one more row when it is not background.
-    body = full.crop((0, min(band + 1, full.height - 1), full.width, full.height))
-    if body.size != (width, height):
-        body = body.resize((width, height), Image.Resampling.BOX)
-    return body
+    return _without_band(draw_frame, BAND_RGB, 0.12)(trajectory, time_s, size)
 
 
 def _cassie_frame(trajectory: Trajectory, time_s: float, size: tuple[int, int]) -> Image.Image:
@@ -200,20 +213,16 @@ def _channels_frame(trajectory: Trajectory, time_s: float, size: tuple[int, int]
 
 
 def _external_cassie_drawer() -> FrameDrawer | None:
+    """``vadcli.render.cassie`` (stick figure, top and side views) without its band, if it exists."""
     try:
-        from vadcli.render import cassie as cassie_render  # type: ignore[attr-defined]
+        from vadcli.render import cassie as cassie_render
     except ImportError:
         return None
     draw_frame = getattr(cassie_render, "draw_frame", None)
-    if draw_frame is None:
+    band_rgb = getattr(cassie_render, "BAND_RGB", None)
+    if draw_frame is None or band_rgb is None:
         return None
-
-    def drawer(trajectory: Trajectory, time_s: float, size: tuple[int, int]) -> Image.Image:
-        render_size = (max(size[0], MIN_RENDER_SIZE[0]), max(size[1], MIN_RENDER_SIZE[1]))
-        image = draw_frame(trajectory, time_s, size=render_size).convert("RGB")
-        return image if image.size == size else image.resize(size, Image.Resampling.BOX)
-
-    return drawer
+    return _without_band(draw_frame, tuple(band_rgb), 0.1)
 
 
 def drawer_for(robot: str) -> FrameDrawer:
@@ -223,6 +232,17 @@ def drawer_for(robot: str) -> FrameDrawer:
     if robot == "cassie":
         return _external_cassie_drawer() or _cassie_frame
     return _channels_frame
+
+
+def preferred_rows(robot: str, columns: int) -> int | None:
+    """How many rows the robot's picture needs at ``columns`` wide (None: as many as there are).
+
+    VacuumBot's side view is 1280 px wide and about 350 px tall with the ground, so at two pixels per
+    row it needs about 0.14 rows per column; more rows would only add sky.
+    """
+    if robot == "vacuumbot":
+        return max(6, math.ceil(columns * 0.14) + 1)
+    return None
 
 
 def picture_description(robot: str) -> str:

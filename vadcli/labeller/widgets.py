@@ -12,6 +12,7 @@ from rich.text import Text
 from textual import events
 from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
+from textual.css.scalar import Scalar
 from textual.message import Message
 from textual.reactive import reactive
 from textual.screen import ModalScreen
@@ -34,7 +35,7 @@ class AnimationView(Widget):
     """
 
     DEFAULT_CSS = """
-    AnimationView { height: 1fr; min-height: 4; max-height: 24; background: rgb(247,244,237); }
+    AnimationView { height: 1fr; min-height: 4; background: rgb(247,244,237); }
     """
 
     playing: reactive[bool] = reactive(True)
@@ -45,8 +46,15 @@ class AnimationView(Widget):
             self.columns = columns
             self.rows = rows
 
-    def __init__(self, *, tick_hz: float = 50.0, id: str | None = None) -> None:
+    def __init__(
+        self,
+        *,
+        tick_hz: float = 50.0,
+        rows_for_width: Callable[[int], int | None] | None = None,
+        id: str | None = None,
+    ) -> None:
         super().__init__(id=id)
+        self.rows_for_width = rows_for_width
         self.animation: TerminalAnimation | None = None
         self.message: list[str] = []
         self.position_s = 0.0
@@ -62,6 +70,10 @@ class AnimationView(Widget):
         self.set_interval(1.0 / self.tick_hz, self._tick)
 
     def on_resize(self, event: events.Resize) -> None:
+        if self.rows_for_width is not None:
+            rows = self.rows_for_width(event.size.width)
+            if rows is not None and self.styles.max_height != Scalar.from_number(rows):
+                self.styles.max_height = rows  # a wide picture needs no more rows than this
         self.post_message(self.Resized(event.size.width, event.size.height))
 
     # ---------------------------------------------------------------------------- control

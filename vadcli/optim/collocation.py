@@ -128,7 +128,14 @@ class CollocationOptions:
         common = (self.tolerance, self.constraint_tolerance, self.print_level, self.linear_solver)
         if stage == "base":
             return (*common, self.max_iter_base, self.ipopt_base)
-        return (*common, self.max_iter_style, self.hessian, self.lifting, self.style_mu_init, self.ipopt_style)
+        return (
+            *common,
+            self.max_iter_style,
+            self.hessian,
+            self.lifting,
+            self.style_mu_init,
+            self.ipopt_style,
+        )
 
 
 def _ipopt_options(options: CollocationOptions, stage: Stage) -> dict[str, Any]:
@@ -182,7 +189,9 @@ def _pool_hessian(
     c = ca.SX.sym("c", width)
     w = ca.SX.sym("w", weights.numel())
     hidden = casadi_net.waypoint_hidden(
-        architecture, robot.casadi_features(state, time_total / steps), casadi_net.unflatten_weights(architecture, w)
+        architecture,
+        robot.casadi_features(state, time_total / steps),
+        casadi_net.unflatten_weights(architecture, w),
     )
     lagrangian = -ca.dot(mu, hidden) / steps - ca.dot(nu, ca.exp(hidden - c))
     local = ca.vertcat(time_total, state)
@@ -304,18 +313,39 @@ class CollocationProblem:
         if self.lifting == "pool" and options.hessian == "exact":
             assert architecture is not None
             pieces = _Pieces(
-                decision, parameters, objective, equalities, inequalities, ca.SX.sym("lam_f"), ca.SX.sym("lam_g", g.numel())
+                decision,
+                parameters,
+                objective,
+                equalities,
+                inequalities,
+                ca.SX.sym("lam_f"),
+                ca.SX.sym("lam_g", g.numel()),
             )
             n_dyn = 12 * steps
             lam_mean = pieces.lam_g[n_dyn : n_dyn + width]
             lam_sum = pieces.lam_g[n_dyn + width : n_dyn + 2 * width]
             extra = _pool_hessian(
-                robot, architecture, steps, states, duration, weights, shift, lam_mean, lam_sum, self.n_decision
+                robot,
+                architecture,
+                steps,
+                states,
+                duration,
+                weights,
+                shift,
+                lam_mean,
+                lam_sum,
+                self.n_decision,
             )
             solver_options.update(_jacobian_and_hessian(pieces, extra))
         elif self.lifting == "pool":
             pieces = _Pieces(
-                decision, parameters, objective, equalities, inequalities, ca.SX.sym("lam_f"), ca.SX.sym("lam_g", 0)
+                decision,
+                parameters,
+                objective,
+                equalities,
+                inequalities,
+                ca.SX.sym("lam_f"),
+                ca.SX.sym("lam_g", 0),
             )
             blocks = [*equalities, *inequalities]
             jacobian = ca.vertcat(*[ca.jacobian(block, decision) for block in blocks])
@@ -323,12 +353,19 @@ class CollocationProblem:
                 "nlp_jac_g", [decision, parameters], [g, jacobian], ["x", "p"], ["g", "jac_g_x"]
             )
         nlp = {"x": decision, "p": parameters, "f": objective, "g": g}
+        self.nlp = nlp
         self.solver = ca.nlpsol(f"{stage}_{steps}", "ipopt", nlp, solver_options)
-        self.lbg = np.concatenate([np.zeros(self.n_equalities), np.full(self.n_constraints - self.n_equalities, -np.inf)])
+        self.lbg = np.concatenate(
+            [np.zeros(self.n_equalities), np.full(self.n_constraints - self.n_equalities, -np.inf)]
+        )
         self.ubg = np.zeros(self.n_constraints)
         # (x, p) -> (f, g, grad f): the NLP's functions, for checks (e.g. finite at the warm start).
         self.evaluate = ca.Function(
-            "evaluate", [decision, parameters], [objective, g, ca.gradient(objective, decision)], ["x", "p"], ["f", "g", "grad_f"]
+            "evaluate",
+            [decision, parameters],
+            [objective, g, ca.gradient(objective, decision)],
+            ["x", "p"],
+            ["f", "g", "grad_f"],
         )
         self.activation_function: ca.Function | None = None
         if architecture is not None:
@@ -377,12 +414,22 @@ class CollocationProblem:
             ]
         )
         high = np.concatenate(
-            [[time_bounds[1]], np.tile(self.state_high, steps), np.full(6 * steps, self.control_bound), np.full(2 * width, np.inf)]
+            [
+                [time_bounds[1]],
+                np.tile(self.state_high, steps),
+                np.full(6 * steps, self.control_bound),
+                np.full(2 * width, np.inf),
+            ]
         )
         return low, high
 
     def parameters(
-        self, task_vector: FloatArray, alpha: float, target: FloatArray, weights: FloatArray, shift: FloatArray
+        self,
+        task_vector: FloatArray,
+        alpha: float,
+        target: FloatArray,
+        weights: FloatArray,
+        shift: FloatArray,
     ) -> FloatArray:
         return np.concatenate([task_vector, [alpha], target, weights, shift])
 
@@ -544,7 +591,10 @@ def plan_cassie(
         base_record = base.record
         if style is not None:
             base_record = SolveRecord(
-                **{**asdict(base.record), "style_cost": evaluate_style_cost(robot, base.trajectory, style, weights)}
+                **{
+                    **asdict(base.record),
+                    "style_cost": evaluate_style_cost(robot, base.trajectory, style, weights),
+                }
             )
         meta: dict[str, Any] = {"base_solve": asdict(base_record)}
         if base.note:
@@ -555,7 +605,9 @@ def plan_cassie(
             problem = cache.get(robot, steps, style.architecture, options, "style")
             lifted, shift = problem.lifted_start(robot.features(base.trajectory), weights)
             parameters = problem.parameters(task_vector, alpha, target, weights, shift)
-            solved = _solve(robot, problem, task, problem.pack(base.trajectory, lifted), parameters, style, weights)
+            solved = _solve(
+                robot, problem, task, problem.pack(base.trajectory, lifted), parameters, style, weights
+            )
             final, record = solved.trajectory, solved.record
             meta["alpha"] = alpha
             if solved.note:

@@ -38,7 +38,7 @@ StyleFunction = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tenso
 
 @dataclass(frozen=True)
 class PlanOptions:
-    alpha: float = 100.0
+    alpha: float = 1000.0
     """Weight of the style cost against the base cost (mean |u|, at most 1)."""
     base_iterations: int = 100
     style_iterations: int = 300
@@ -49,6 +49,9 @@ class PlanOptions:
     """The optimiser aims for g <= -margin (half the claim radius) to leave room for execution."""
     penalty: float = 100.0
     """Exact-penalty weight on the success constraint."""
+    restarts: int = 1
+    """Starts per trajectory: copies from a slower and a faster time step and perturbed controls,
+    optimised in the same batch; the best feasible one is kept (the objective is not convex)."""
     check_every: int = 50
     relative_tolerance: float = 1e-3
     """Stop a stage when no trajectory improved its best objective by this fraction over check_every."""
@@ -62,6 +65,8 @@ class PlanOptions:
             raise InvalidOptionError(f"--learning-rate must be positive, got {self.learning_rate}")
         if self.check_every <= 0:
             raise InvalidOptionError("check_every must be positive")
+        if self.restarts < 1:
+            raise InvalidOptionError(f"restarts must be at least 1, got {self.restarts}")
 
 
 def style_function_from_terms(
@@ -140,6 +145,24 @@ class _Batch:
         self.rollout = rollout
         self.probe_factory = probe_factory
 
+    def diversify(self, start_indices: Sequence[int]) -> None:
+        """Start k > 0 from a different time step and with perturbed controls (deterministic)."""
+        generator = torch.Generator().manual_seed(12345)
+        noise = torch.randn(self.initial_controls.shape, generator=generator, dtype=torch.float64)
+        for i, k in enumerate(start_indices):
+            if k == 0:
+                continue
+            factor = START_DT_FACTORS[k % len(START_DT_FACTORS)] if k < len(START_DT_FACTORS) else 1.0
+            dt = min(
+                max(self.nominal_dt * factor, math.exp(self.log_low) * 1.01), math.exp(self.log_high) * 0.99
+            )
+            fraction = (math.log(dt) - self.log_low) / (self.log_high - self.log_low)
+            self.initial_logit[i] = math.log(fraction / (1.0 - fraction))
+            scaled = self.initial_controls[i] * (self.nominal_dt / dt) ** 2 * (self.exponents > 0)
+            scaled = scaled + self.initial_controls[i] * (self.exponents == 0)
+            perturbed = scaled + 0.15 * noise[i] * self.active[i, :, None]
+            self.initial_controls[i] = perturbed.clamp(-1.0, 1.0)
+
     def dt(self, logit: torch.Tensor) -> torch.Tensor:
         return torch.exp(self.log_low + torch.sigmoid(logit) * (self.log_high - self.log_low))
 
@@ -185,6 +208,10 @@ class _Batch:
         )
 
 
+START_DT_FACTORS = (1.0, 1.6, 0.7)
+"""Time-step multipliers of the starts (restart k uses factor k mod 3)."""
+
+
 def plan(
     robot: TorchRobot,
     tasks: Sequence[Task],
@@ -201,6 +228,61 @@ def plan(
     benchmarks use it to optimise against the simulated human itself.
     """
     options = options or PlanOptions()
+    if options.restarts == 1 or style_override is not None or not tasks:
+        return _plan_once(
+            robot, tasks, styles, options, progress=progress, rollout=rollout, style_override=style_override
+        )
+    count = len(tasks)
+    starts = options.restarts
+    results = _plan_once(
+        robot,
+        list(tasks) * starts,
+        list(styles) * starts,
+        options,
+        progress=progress,
+        rollout=rollout,
+        start_indices=[k for k in range(starts) for _ in range(count)],
+    )
+    chosen = []
+    for i in range(count):
+        candidates = [results[k * count + i] for k in range(starts)]
+
+        def rank(traj: Trajectory) -> tuple[int, float]:
+            solve = traj.solve
+            assert solve is not None
+            return (
+                0 if solve.success else 1,
+                solve.objective if solve.success else solve.constraint_violation,
+            )
+
+        chosen_start = min(range(starts), key=lambda k: rank(candidates[k]))
+        best = candidates[chosen_start]
+        meta = dict(best.meta) | {"restarts": starts, "chosen_start": chosen_start}
+        chosen.append(
+            Trajectory(
+                task=best.task,
+                states=best.states,
+                controls=best.controls,
+                dts=best.dts,
+                target=best.target,
+                solve=best.solve,
+                meta=meta,
+            )
+        )
+    return chosen
+
+
+def _plan_once(
+    robot: TorchRobot,
+    tasks: Sequence[Task],
+    styles: Sequence[StyleTerm | None],
+    options: PlanOptions,
+    *,
+    progress: Progress | None = None,
+    rollout: Callable[..., torch.Tensor] | None = None,
+    style_override: tuple[StyleFunction, torch.Tensor] | None = None,
+    start_indices: Sequence[int] | None = None,
+) -> list[Trajectory]:
     if len(tasks) != len(styles):
         raise InvalidOptionError(f"{len(tasks)} tasks but {len(styles)} style terms")
     if not tasks:
@@ -211,6 +293,8 @@ def plan(
     if rollout is None:
         rollout, probe_factory = _default_rollout(robot)
     batch = _Batch(robot, tasks, rollout, probe_factory)
+    if start_indices is not None:
+        batch.diversify(start_indices)
     style: StyleFunction | None
     if style_override is not None:
         style, alphas = style_override
