@@ -213,10 +213,26 @@ def test_style_solve_lowers_the_style_cost(solved: list[Trajectory]) -> None:
     net = StyleNet.from_weights(ARCHITECTURE, random_network(0))
     features = torch.as_tensor(ROBOT.features(styled))[None]
     torch_cost = net.style_cost(
-        features, torch.ones(features.shape[:2], dtype=torch.bool), torch.tensor([[-0.972, -0.841, -0.964]])
+        features,
+        torch.ones(features.shape[:2], dtype=torch.bool),
+        torch.tensor([[-0.972, -0.841, -0.964]], dtype=torch.float64),
     )
-    assert float(torch_cost) == pytest.approx(record.style_cost, rel=1e-9)
+    assert float(torch_cost.detach()) == pytest.approx(record.style_cost, rel=1e-9)
     assert not np.allclose(styled.states, solved[0].states)
+
+
+def test_numpy_base_cost_matches_the_nlp_objective(solved: list[Trajectory]) -> None:
+    record = solved[0].solve
+    assert record is not None
+    assert ROBOT.base_cost(solved[0]) == pytest.approx(record.objective, rel=1e-9)
+
+
+def test_a_sep_cost_network_is_minimised_too(cache: NLPCache, tasks: list) -> None:
+    architecture = Architecture(12, 16, 32, "cost")
+    style = StyleTerm(architecture, random_network(1, "cost"), None, 1e5)
+    result = plan_cassie(ROBOT, [tasks[1]], [style], OPTIONS, cache=cache)[0]
+    assert result.solve is not None and result.solve.success and result.target is None
+    assert result.solve.style_cost < result.meta["base_solve"]["style_cost"]
 
 
 def test_features_are_normalised_and_match_the_casadi_expression(solved: list[Trajectory]) -> None:
@@ -298,7 +314,7 @@ def test_casadi_network_matches_torch_values_and_gradients(kind: str) -> None:
         )
         value.sum().backward()
         ours = float(function(features, flat, target))
-        assert ours == pytest.approx(float(value), rel=1e-9, abs=1e-9)
+        assert ours == pytest.approx(float(value.detach()), rel=1e-9, abs=1e-9)
         jac = np.asarray(gradient(features, flat, target)).reshape(12, steps).T
         assert np.abs(jac - x.grad.numpy()).max() <= 1e-9 * max(1.0, np.abs(x.grad.numpy()).max())
     output = casadi_net.casadi_output_function(architecture, steps)

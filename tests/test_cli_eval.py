@@ -165,3 +165,27 @@ def test_the_module_imports_nothing_heavy() -> None:
         check=True,
     )
     assert probe.stdout.strip() == "[]"
+
+
+def test_ctrl_c_keeps_the_finished_runs_and_says_how_to_resume(
+    app: typer.Typer, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import vadcli.executors as executors
+    from vadcli.commands.experiment import read_results
+    from vadcli.errors import Interrupted
+
+    class OneThenCtrlC(executors.SerialExecutor):
+        def map_unordered(self, function, jobs):  # type: ignore[no-untyped-def]
+            yield 0, function(jobs[0])
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(executors, "make_executor", lambda *args, **kwargs: OneThenCtrlC())
+    out = tmp_path / "results.h5"
+    more = [*TINY_SWEEP]
+    more[more.index("--seeds") + 1] = "2"
+    result = CliRunner().invoke(app, ["experiment", "-o", str(out), *more, "--quiet"])
+    assert isinstance(result.exception, Interrupted)
+    assert "1 finished runs are saved" in str(result.exception) and "again to resume" in str(result.exception)
+    stored = read_results(out)
+    assert list(stored.results) == ["ours/n2/s0"]
+    assert stored.sweeps[-1]["status"] == "interrupted"

@@ -206,14 +206,17 @@ def _binomial_tail(successes: int, trials: int, p: float) -> float:
     return sum(math.comb(trials, k) * p**k * (1 - p) ** (trials - k) for k in range(successes, trials + 1))
 
 
+def _t_statistic(values: Sequence[float], mean: float) -> float:
+    return float((np.mean(values) - mean) / (np.std(values, ddof=1) / math.sqrt(len(values))))
+
+
 def _evidence(result: EvaluationResult, emotions: int) -> dict[str, float]:
     """t statistic of Quality against 4, and one-sided binomial p-values of Top-1/Top-2 against chance."""
     qualities = [r.quality for r in result.records if r.quality is not None]
     top1 = [bool(r.top1) for r in result.records if r.top1 is not None]
     top2 = [bool(r.top2) for r in result.records if r.top2 is not None]
-    t = (np.mean(qualities) - 4.0) / (np.std(qualities, ddof=1) / math.sqrt(len(qualities)))
     return {
-        "t_quality": float(t),
+        "t_quality": _t_statistic(qualities, 4.0),
         "p_top1": _binomial_tail(sum(top1), len(top1), 1 / emotions),
         "p_top2": _binomial_tail(sum(top2), len(top2), min(1.0, 2 / emotions)),
     }
@@ -245,21 +248,46 @@ def _teach(emotions: int, rounds: int, batch: int, seed: int, iterations: tuple[
     return untrained, model
 
 
-def test_a_model_taught_80_simulated_labels_beats_chance_and_an_untrained_one_does_not() -> None:
-    """4 rounds of 20 queries (N = 6, strategy eval), then N = 6, M = 4 (48 Likert, 24 choice... ×2)."""
-    untrained, trained = _teach(emotions=6, rounds=4, batch=20, seed=0, iterations=(100, 300))
-    robot = load_robot("vacuumbot")
-    evaluator = SimulatedEvaluator(robot)
-    options = EvaluationOptions()
-    good = evaluate(trained, 6, 4, seed=123, evaluator=evaluator, options=options)
-    bad = evaluate(untrained, 6, 4, seed=123, evaluator=evaluator, options=options)
-    good_evidence, bad_evidence = _evidence(good, 6), _evidence(bad, 6)
-    overall_good, overall_bad = good.summary["overall"], bad.summary["overall"]
-    # Trained: far above chance on every metric (t > 4 is p < 1e-4; binomial tails below 1e-4).
-    assert overall_good["quality"] > 5.0 and good_evidence["t_quality"] > 4.0, (overall_good, good_evidence)
-    assert good_evidence["p_top1"] < 1e-4 and good_evidence["p_top2"] < 1e-4, (overall_good, good_evidence)
-    # Untrained: no such evidence on any metric.
-    assert bad_evidence["t_quality"] < 3.0, (overall_bad, bad_evidence)
-    assert bad_evidence["p_top1"] > 1e-3 and bad_evidence["p_top2"] > 1e-3, (overall_bad, bad_evidence)
+def _compare(
+    emotions: int, rounds: int, iterations: tuple[int, int], tasks: int, reuse: bool
+) -> tuple[dict, dict, dict, dict]:
+    untrained, trained = _teach(emotions=emotions, rounds=rounds, batch=20, seed=0, iterations=iterations)
+    evaluator = SimulatedEvaluator(load_robot("vacuumbot"))
+    options = EvaluationOptions(reuse=reuse, base_iterations=iterations[0], style_iterations=iterations[1])
+    good = evaluate(trained, emotions, tasks, seed=123, evaluator=evaluator, options=options)
+    bad = evaluate(untrained, emotions, tasks, seed=123, evaluator=evaluator, options=options)
     for metric in ("quality", "top1", "top2"):
-        assert overall_good[metric] > overall_bad[metric]
+        assert good.summary["overall"][metric] > bad.summary["overall"][metric], metric
+    # Both models were asked about the same tasks and emotions: a paired t statistic of the gain.
+    gains = [
+        g.quality - b.quality
+        for g, b in zip(good.records, bad.records, strict=True)
+        if g.quality is not None and b.quality is not None
+    ]
+    good_evidence = {**_evidence(good, emotions), "t_gain": _t_statistic(gains, 0.0)}
+    return good.summary["overall"], good_evidence, bad.summary["overall"], _evidence(bad, emotions)
+
+
+@pytest.mark.slow
+def test_a_model_taught_80_simulated_labels_beats_chance_and_an_untrained_one_does_not() -> None:
+    """The paper's setting: 4 rounds of 20 queries (N = 6, strategy eval, default optimiser), then
+    N = 6, M = 4: 24 Likert and 24 choice trajectories per model. About 30 s of CPU."""
+    good, good_evidence, bad, bad_evidence = _compare(6, 4, (100, 300), 4, reuse=False)
+    # Trained: far above chance on every metric (t > 4 is p < 1e-4; binomial tails below 1e-4).
+    assert good["quality"] > 5.0 and good_evidence["t_quality"] > 4.0, (good, good_evidence)
+    assert good_evidence["p_top1"] < 1e-4 and good_evidence["p_top2"] < 1e-4, (good, good_evidence)
+    assert good_evidence["t_gain"] > 3.0, good_evidence
+    # Untrained: no such evidence on any metric.
+    assert bad_evidence["t_quality"] < 3.0, (bad, bad_evidence)
+    assert bad_evidence["p_top1"] > 1e-3 and bad_evidence["p_top2"] > 1e-3, (bad, bad_evidence)
+
+
+def test_a_model_taught_40_simulated_labels_beats_chance_and_the_untrained_one() -> None:
+    """The fast variant: N = 4, 2 rounds of 20, a shorter optimisation, 24 trajectories asked both
+    questions (``reuse``). A single random network can be lucky on Quality (its mean over initialisations
+    is chance, 4, but this one rates 4.9), so here the untrained model is beaten by a paired test."""
+    good, good_evidence, bad, bad_evidence = _compare(4, 2, (50, 150), 6, reuse=True)
+    assert good_evidence["t_quality"] > 3.0, (good, good_evidence)
+    assert good_evidence["p_top1"] < 1e-3 and good_evidence["p_top2"] < 1e-2, (good, good_evidence)
+    assert good_evidence["t_gain"] > 2.5, good_evidence
+    assert bad_evidence["p_top1"] > 1e-3 and bad_evidence["p_top2"] > 1e-3, (bad, bad_evidence)

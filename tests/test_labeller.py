@@ -135,6 +135,8 @@ def test_store_refuses_other_trajectories_and_the_input(queries: Path, tmp_path:
         LabelStore.open(queries, other, labeller="ann")
     with pytest.raises(OutputError, match="input"):
         LabelStore.open(queries, queries, labeller="ann")
+    with pytest.raises(OutputError, match="does not exist"):
+        LabelStore.open(queries, tmp_path / "missing" / "o.h5", labeller="ann")
     done = tmp_path / "done.h5"
     write_session(make_session(2, labelled=2), done)
     with pytest.raises(PreconditionError, match="already labelled"):
@@ -260,11 +262,11 @@ def test_app_sliders_phrase_undo_quit_then_resume(queries: Path, tmp_path: Path)
     assert close(labels[2].vad, VAD(0.3, -1.0, 0.5)) and labels[2].source == "human"
     assert close(labels[3].vad, VAD(-1.0, 0.0, 0.0))
 
-    # `vad train` reads the labels file like any other.
-    from vadcli.commands.train import TrainOptions, run
+    # `vad train` gathers its data exactly like this (merge_sessions, then labelled()).
+    from vadcli.session.model import merge_sessions
 
-    trained = run([read_session(out)], TrainOptions(iterations=20, check_every=10))
-    assert trained.model is not None and trained.model.training["labels"] == 4
+    pairs = merge_sessions([read_session(out)]).labelled()
+    assert [item.uid for item, _ in pairs] == uids and all(item.features.shape[1] == 8 for item, _ in pairs)
 
 
 def test_app_words_box_keeps_letters_and_unknown_words_are_errors(queries: Path, tmp_path: Path) -> None:
@@ -287,6 +289,12 @@ def test_app_words_box_keeps_letters_and_unknown_words_are_errors(queries: Path,
         await pilot.press("x")
         await pilot.pause(0.05)
         assert type(app.screen).__name__ != "HelpScreen"
+        await pilot.resize_terminal(120, 30)  # the motion is drawn again at the new size
+        for _ in range(50):
+            await pilot.pause(0.05)
+            if app.view.animation is not None and app.view.animation.columns == 120:
+                break
+        assert app.view.animation is not None and app.view.animation.columns == 120
         await pilot.press("ctrl+c")
 
     run_app(queue, script)
@@ -319,13 +327,16 @@ def test_app_redraw_rate_and_next_query_latency(queries: Path, tmp_path: Path) -
 
 
 # ------------------------------------------------------------------------------------ SIGKILL
-def _wait(predicate, timeout: float, master: int) -> bool:  # type: ignore[no-untyped-def]
+def _wait(predicate, timeout: float, master: int, seen: bytearray | None = None) -> bool:  # type: ignore[no-untyped-def]
+    """Read the terminal (so the child never blocks on output) until ``predicate()`` or the timeout."""
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         readable, _, _ = select.select([master], [], [], 0.05)
         if readable:
             with contextlib.suppress(OSError):
-                os.read(master, 1 << 16)
+                data = os.read(master, 1 << 16)
+                if seen is not None:
+                    seen.extend(data)
         if predicate():
             return True
     return False
@@ -338,7 +349,7 @@ def _labels_on_disk(path: Path) -> int:
         return 0
 
 
-def _spawn_app_in_a_terminal(queries: Path, out: Path) -> tuple[subprocess.Popen[bytes], int]:
+def _spawn_app_in_a_terminal(queries: Path, out: Path, shows: bytes) -> tuple[subprocess.Popen[bytes], int]:
     """The real labeller in a child process whose terminal is a pseudo-terminal (100 x 30)."""
     import fcntl
     import pty
@@ -356,7 +367,8 @@ def _spawn_app_in_a_terminal(queries: Path, out: Path) -> tuple[subprocess.Popen
         [sys.executable, "-c", code], stdin=slave, stdout=slave, stderr=slave, env=env, start_new_session=True
     )
     os.close(slave)
-    _wait(lambda: False, 2.0, master)  # let the app start
+    screen = bytearray()
+    assert _wait(lambda: shows in screen, 30.0, master, screen), "the app did not start"
     return process, master
 
 
@@ -375,7 +387,7 @@ def _end(process: subprocess.Popen[bytes], master: int, how: signal.Signals) -> 
 def test_killing_the_real_app_loses_no_label(queries: Path, tmp_path: Path) -> None:
     pytest.importorskip("textual")
     out = tmp_path / "killed.h5"
-    process, master = _spawn_app_in_a_terminal(queries, out)
+    process, master = _spawn_app_in_a_terminal(queries, out, b"query 1 of 4")
     os.write(master, b"\x1b[C\x1b[C\r")  # right, right, Enter: V = +0.10
     assert _wait(lambda: _labels_on_disk(out) == 1, 15.0, master)
     os.write(master, b"\x1b[D\r")  # left, Enter: V = -0.05
@@ -385,10 +397,12 @@ def test_killing_the_real_app_loses_no_label(queries: Path, tmp_path: Path) -> N
     assert [round(label.vad.valence, 6) for label in labels] == [0.1, -0.05]
     assert all(label.labeller == "kim" for label in labels)
 
-    # Resume in a new process; its terminal hangs up just after the third answer.
-    process, master = _spawn_app_in_a_terminal(queries, out)
+    # Resume in a new process; its terminal hangs up as soon as the third answer is taken (the app
+    # shows the next query), while its save may still be running.
+    process, master = _spawn_app_in_a_terminal(queries, out, b"query 3 of 4")
     os.write(master, b"\x1b[F\r")  # End, Enter: V = +1
-    _wait(lambda: False, 0.3, master)
+    screen = bytearray()
+    assert _wait(lambda: b"query 4 of 4" in screen, 30.0, master, screen)
     assert _end(process, master, signal.SIGHUP) == -signal.SIGHUP
     labels = read_session(out).labels
     assert [round(label.vad.valence, 6) for label in labels] == [0.1, -0.05, 1.0]
@@ -721,53 +735,70 @@ def _evaluation_setup(emotions: int = 4) -> tuple[object, list[object], list[Sto
 
 
 def test_human_evaluation_in_the_app_makes_the_same_metrics_file(tmp_path: Path) -> None:
-    """`vadcli.evaluation.score` with a person answering in one app session, as the simulated human
-    would (ratings rounded to whole points): same metrics layout, same Top-1 / Top-2."""
+    """`vadcli.evaluation.score` with a person answering in the app as the simulated human would
+    (ratings rounded to whole points): quit after three answers, resume, then the same metrics layout
+    and the same Top-1 / Top-2 as the simulated evaluator."""
     pytest.importorskip("textual")
     from vadcli.evaluation import EvaluationOptions, SimulatedEvaluator, score
 
     model, items, stored = _evaluation_setup()
     simulated = SimulatedEvaluator(ROBOT)
     expected = score(model, items, stored, simulated, 4, 1, 0, EvaluationOptions())  # type: ignore[arg-type]
-    human = HumanEvaluator(
-        plain=False, answers_path=tmp_path / "answers.jsonl", evaluator="eve", animation_fps=10.0
-    )
+    answers = tmp_path / "answers.jsonl"
     asked: list[str] = []
 
-    def drive(app) -> None:  # type: ignore[no-untyped-def]
-        async def main() -> None:
-            async with app.run_test(size=(90, 28)) as pilot:
-                for _ in range(200):
-                    await pilot.pause(0.02)
-                    question = app.current
-                    if question is None:
-                        if len(asked) == 8:
+    def driver(stop_after: int):  # type: ignore[no-untyped-def]
+        def drive(app) -> None:  # type: ignore[no-untyped-def]
+            async def main() -> None:
+                async with app.run_test(size=(90, 28)) as pilot:
+                    given = 0
+                    for _ in range(300):
+                        await pilot.pause(0.02)
+                        question = app.current
+                        if question is None:
+                            if len(asked) == 8:
+                                break
+                            continue
+                        if given == stop_after:
+                            await pilot.press("q")
                             break
-                        continue
-                    asked.append(question.key)
-                    if question.kind == "likert":
-                        rating = simulated.likert(question.trajectory, question.emotion_a, question.emotion_b)
-                        await pilot.press(str(round(rating)), "enter")
-                    else:
-                        first, second = simulated.choose(question.trajectory, question.emotions)[:2]
-                        numbers = [str(question.emotions.index(e) + 1) for e in (first, second)]
-                        await pilot.press(*numbers, "enter")
-                await pilot.pause(0.2)
+                        asked.append(question.key)
+                        given += 1
+                        if question.kind == "likert":
+                            rating = simulated.likert(
+                                question.trajectory, question.emotion_a, question.emotion_b
+                            )
+                            await pilot.press(str(round(rating)), "enter")
+                        else:
+                            first, second = simulated.choose(question.trajectory, question.emotions)[:2]
+                            numbers = [str(question.emotions.index(e) + 1) for e in (first, second)]
+                            await pilot.press(*numbers, "enter")
+                    await pilot.pause(0.1)
 
-        asyncio.run(main())
+            asyncio.run(main())
 
-    human._run_app = drive  # type: ignore[method-assign]
-    result = human.run(
-        lambda evaluator: score(model, items, stored, evaluator, 4, 1, 0, EvaluationOptions())  # type: ignore[arg-type]
-    )
-    assert len(asked) == 8 and len(set(asked)) == 8
+        return drive
+
+    def evaluate(evaluator: HumanEvaluator):  # type: ignore[no-untyped-def]
+        return score(model, items, stored, evaluator, 4, 1, 0, EvaluationOptions())  # type: ignore[arg-type]
+
+    human = HumanEvaluator(plain=False, answers_path=answers, evaluator="eve", animation_fps=10.0)
+    human._run_app = driver(stop_after=3)  # type: ignore[method-assign]
+    with pytest.raises(Interrupted, match="3 answers so far"):
+        human.run(evaluate)
+    assert len(AnswerLog(answers).answers) == 3
+
+    again = HumanEvaluator(plain=False, answers_path=answers, evaluator="eve", animation_fps=10.0)
+    again._run_app = driver(stop_after=99)  # type: ignore[method-assign]
+    result = again.run(evaluate)
+    assert len(asked) == 8 and len(set(asked)) == 8, "the three saved answers are not asked again"
     assert result.summary.keys() == expected.summary.keys()
     assert result.summary["evaluator"] == "eve"
     for metric in ("top1", "top2"):
         assert result.summary["overall"][metric] == expected.summary["overall"][metric]
     for mine, theirs in zip(result.records, expected.records, strict=True):
         assert mine.offered == theirs.offered and mine.rating == round(theirs.rating or 0)
-    assert len(AnswerLog(tmp_path / "answers.jsonl").answers) == 8
+    assert len(AnswerLog(answers).answers) == 8
 
 
 def test_human_evaluation_in_plain_mode_through_score(tmp_path: Path) -> None:

@@ -51,8 +51,7 @@ def test_planned_motion_reaches_the_dust_and_is_tracked_closely(nominal: Traject
     assert report.max_deviation_px < 1.0
     assert report.rms_deviation_px <= report.max_deviation_px
     assert report.max_angle_deviation_rad < 0.01
-    # The plan's velocity state is the speed over the interval just ended (semi-implicit Euler); the
-    # executed speed at a waypoint matches the centred difference of the planned positions.
+    # The executed speed at a waypoint matches the centred difference of the planned positions.
     centred = (nominal.states[2:, 0] - nominal.states[:-2, 0]) / (2 * 0.2)
     np.testing.assert_allclose(report.executed_states[1:-1, 3], centred, atol=1.0)
     assert report.substeps == nominal.steps * 48
@@ -124,9 +123,9 @@ def test_saturated_controls_lag_but_do_not_overshoot(task: Task) -> None:
     controls[4:8, 0] = -1.0
     dash = plan(task, controls)
     report = execute(dash)
-    # The plan's semi-implicit Euler steps lead continuous motion by a * dt * t / 2 = 24 px at most.
-    assert report.max_deviation_px < 30.0
-    assert report.executed_states[:, 0].max() <= dash.states[:, 0].max() + 1.0
+    # The plan integrates constant accelerations exactly, so only the controller's catch-up shows.
+    assert report.max_deviation_px < 8.0
+    assert report.executed_states[:, 0].max() <= dash.states[:, 0].max() + 6.0
     assert report.executed_states[-1, 0] == pytest.approx(dash.states[-1, 0], abs=1.0)
 
 

@@ -275,7 +275,7 @@ def perceive_states(waypoints: FloatArray) -> FloatArray:
     return np.clip(np.array([valence, arousal, dominance]), -1.0, 1.0)
 
 
-def _minimum_jerk(tau: FloatArray) -> FloatArray:
+def _minimum_jerk(tau: Any) -> FloatArray:
     tau = np.clip(tau, 0.0, 1.0)
     return tau**3 * (10 - 15 * tau + 6 * tau**2)
 
@@ -494,6 +494,12 @@ class Cassie:
         if ops is _NumpyOps:
             return np.concatenate([[start_xy[0]], foot_x]), np.concatenate([[start_xy[1]], foot_y])
         return ca.horzcat(start_xy[0], foot_x), ca.horzcat(start_xy[1], foot_y)
+
+    def touchdown_foot(self, state: FloatArray) -> FloatArray:
+        """Where the next stance foot lands (x, y) if a phase ended at ``state`` (12,)."""
+        rows = np.asarray(state, dtype=np.float64).reshape(12, 1)
+        foot_x, foot_y = self._feet(rows, rows[:2, 0], _NumpyOps)
+        return np.array([foot_x[-1], foot_y[-1]])
 
     # --------------------------------------------------------------------- numpy: constraints
     def constraint_values(self, trajectory: Trajectory) -> dict[str, FloatArray]:

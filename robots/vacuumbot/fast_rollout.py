@@ -67,10 +67,10 @@ def _forward(
         v1[:, 2] = s[:, 5] + np.where(air, -gravity, a[:, 2]) * dt
         v3 = np.minimum(np.maximum(v1, -vmax), vmax)
         vkeep = v3 == v1
-        landing_speed = -y / dt
+        landing_speed = -2.0 * y / dt - s[:, 5]
         cap = air & (landing_speed > v3[:, 2])
         v3[cap, 2] = landing_speed[cap]
-        p1 = s[:, :3] + dt_col * v3
+        p1 = s[:, :3] + 0.5 * dt_col * (s[:, 3:] + v3)
         p2 = np.minimum(np.maximum(p1, plow), phigh)
         pkeep = p2 == p1
         vlive = ~(((p2 <= plow) & (v3 < 0)) | ((p2 >= phigh) & (v3 > 0)))
@@ -113,21 +113,22 @@ def _backward(
         air, cap = tape["air"][k], tape["land_cap"][k]
         v3 = tape["v3"][k]
         lam_p = lam[:, :3] * tape["pkeep"][k]
-        lam_v3 = lam[:, 3:] * tape["vlive"][k] + dt_col * lam_p
-        # p1 = pos + dt * v3
-        g_dt = (lam_p * v3).sum(1)
-        # v3_y = cap ? -y/dt : v2_y
+        half = 0.5 * dt_col * lam_p
+        lam_v3 = lam[:, 3:] * tape["vlive"][k] + half
+        # p1 = pos + dt * (v_old + v3) / 2
+        g_dt = 0.5 * (lam_p * (s[:, 3:] + v3)).sum(1)
+        # v3_y = cap ? -2 y / dt - vy_old : v2_y
         lam_vy = lam_v3[:, 2]
         capped = np.where(cap, lam_vy, 0.0)
-        g_dt += capped * s[:, 2] / dt**2
+        g_dt += capped * 2.0 * s[:, 2] / dt**2
         lam_v3[:, 2] = lam_vy - capped
         lam_v1 = lam_v3 * tape["vkeep"][k]
         a = accel[:, k]
         lam_prev[:, :3] = lam_p
-        lam_prev[:, 2] -= capped / dt
-        lam_prev[:, 3] = lam_v1[:, 0] * decay
-        lam_prev[:, 4] = lam_v1[:, 1]
-        lam_prev[:, 5] = lam_v1[:, 2]
+        lam_prev[:, 2] -= 2.0 * capped / dt
+        lam_prev[:, 3] = lam_v1[:, 0] * decay + half[:, 0]
+        lam_prev[:, 4] = lam_v1[:, 1] + half[:, 1]
+        lam_prev[:, 5] = lam_v1[:, 2] + half[:, 2] - capped
         lam_prev[:, 1] -= lam_v1[:, 1] * dt * p.arm_spring * tape["spring"][k]
         g_a[:, 0] = lam_v1[:, 0] * decay * dt
         g_a[:, 1] = lam_v1[:, 1] * dt

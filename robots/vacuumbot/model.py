@@ -10,7 +10,12 @@ Deliberate choices against the authors' release (research/anchor_vacuumbot.md §
 * a landing stops at the floor and zeroes the vertical speed (the release let the cart sink into a
   crouch after every landing); hitting a position bound zeroes the speed that pushes into it;
 * the arm spring is a real spring (stiffness ``arm_spring`` 1/s^2) outside the angles where the arm
-  reaches the floor; friction is a parameter (default 0, as in the release).
+  reaches the floor, soft enough (sqrt(k) dt < 1.3 for every allowed dt) that the explicit update stays
+  faithful to continuous physics; friction is a parameter (default 0, as in the release);
+* within an interval the acceleration is constant and positions advance by the mean of the old and new
+  velocity (exact for constant acceleration), not by the new velocity (semi-implicit Euler, the
+  release's choice): a plan is then what continuous physics (the pymunk world) actually does, also for
+  a jump's take-off interval and for time steps up to 0.6 s.
 """
 
 from __future__ import annotations
@@ -54,7 +59,7 @@ class VacuumBotParameters:
     """px/s^2 while airborne (the release's 90 px/s per 0.2 s step)."""
     friction: float = 0.0
     """Exponential decay rate (1/s) of the cart's horizontal speed; 0 as in the release."""
-    arm_spring: float = 25.0
+    arm_spring: float = 4.0
     """Stiffness (1/s^2) pushing the arm back inside the angles where it reaches the floor."""
 
 
@@ -167,11 +172,11 @@ class VacuumBot:
             new_dtheta = dtheta + (accel[:, 1] + spring) * dt
             new_dy = dy + (thrust - torch.where(airborne, p.gravity, 0.0)) * dt
             velocity = torch.stack([new_dx, new_dtheta, new_dy], -1).clamp(low[3:], high[3:])
-            # A falling cart lands exactly on the floor.
-            landing_speed = -y / dt
+            # A falling cart lands exactly on the floor (positions integrate the mean velocity).
+            landing_speed = -2.0 * y / dt - dy
             vy = torch.where(airborne, torch.maximum(velocity[:, 2], landing_speed), velocity[:, 2])
             velocity = torch.stack([velocity[:, 0], velocity[:, 1], vy], -1)
-            position = (state[:, :3] + dt_col * velocity).clamp(low[:3], high[:3])
+            position = (state[:, :3] + 0.5 * dt_col * (state[:, 3:] + velocity)).clamp(low[:3], high[:3])
             landed = airborne & (position[:, 2] <= 1e-9)
             at_low = position <= low[:3]
             at_high = position >= high[:3]

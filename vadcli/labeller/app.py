@@ -8,6 +8,7 @@ animation is prepared in a background thread while the person answers the curren
 from __future__ import annotations
 
 import time
+from concurrent.futures import Future
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -27,7 +28,7 @@ from vadcli.labeller.terminal_render import (
     picture_description,
     preferred_rows,
 )
-from vadcli.labeller.widgets import AnimationView, HelpScreen, VadSlider, playback_text
+from vadcli.labeller.widgets import AnimationView, HelpScreen, VadSlider, call_in_app, playback_text
 from vadcli.session.model import StoredTrajectory
 from vadcli.types import VAD
 
@@ -39,17 +40,17 @@ ANCHORS = (
 
 LABEL_HELP = """[b]vad label[/b] — how does the robot's motion feel?
 
-[b]Motion[/b]   space pause/play · r replay · + / - speed · , / . one frame back / forward (paused)
-[b]Sliders[/b]  ↑ ↓ (or Tab) choose V, A or D · ← → move by 0.05 · Shift+← → (PgUp/PgDn) by 0.25
-         Home / End / 0 jump to -1 / +1 / 0 · click on a slider to set it
-         V  unpleasant … pleasant    A  calm … excited    D  submissive … dominant
-[b]Words[/b]    / types a word or sentence; Enter shows its VAD on the sliders, Enter again accepts it
-         (you may move the sliders first); three numbers (0.5, -0.2, 0.8) are accepted as they are
-         Esc leaves the text box
-[b]Answer[/b]   Enter accept · s skip · b back to the previous query · n next query without a label
+[b]Motion[/b]   space pause / play · r replay · + / - speed · , / . one frame back / on
+[b]Sliders[/b]  ↑ ↓ (or Tab) choose V, A or D · ← → move by 0.05 · Shift+← → or PgUp / PgDn by 0.25
+         Home / End / 0 jump to -1 / +1 / 0 · a click on a slider sets it
+         V unpleasant … pleasant · A calm … excited · D submissive … dominant
+[b]Words[/b]    / types a word or a sentence; Enter shows its VAD on the sliders,
+         Enter again accepts it (move the sliders first to adjust it);
+         three numbers such as 0.5 -0.2 0.8 are accepted as they are · Esc leaves the box
+[b]Answer[/b]   Enter accept · s skip · b back · n next query without a label
          u undo the last label · ? this help · q or Ctrl-C quit
 
-Every accepted label is saved at once. Run the same command again to resume where you stopped.
+Every accepted label is saved at once; run the same command again to resume.
 Press any key to close this help."""
 
 
@@ -219,9 +220,12 @@ class LabellerApp(App[None]):
             return
         self._pending = key
         future = self.preparer.request(item.uid, item.trajectory, key[1], key[2])
-        future.add_done_callback(lambda f: self.call_from_thread(self._swap_resized, f.result()))
+        future.add_done_callback(lambda done: call_in_app(self, self._swap_resized, done))
 
-    def _swap_resized(self, animation: TerminalAnimation) -> None:
+    def _swap_resized(self, done: Future[TerminalAnimation]) -> None:
+        if done.cancelled() or done.exception() is not None:
+            return
+        animation = done.result()
         if (
             self._pending == (animation.key, animation.columns, animation.rows)
             and self.shown_uid == animation.key
@@ -235,6 +239,9 @@ class LabellerApp(App[None]):
 
     def sliders_vad(self) -> VAD:
         return VAD(self.slider("valence").value, self.slider("arousal").value, self.slider("dominance").value)
+
+    def _error(self, message: str) -> None:
+        self._status(message, error=True)
 
     def _status(self, message: str, *, error: bool = False) -> None:
         status = self.query_one("#status", Static)
@@ -300,9 +307,9 @@ class LabellerApp(App[None]):
         try:
             vad, backend = self.text_to_vad(text)
         except VadError as error:
-            self.call_from_thread(self._status, str(error), error=True)
+            call_in_app(self, self._error, str(error))
             return
-        self.call_from_thread(self._mapped, Mapping(text, vad, backend))
+        call_in_app(self, self._mapped, Mapping(text, vad, backend))
 
     def _mapped(self, mapping: Mapping) -> None:
         if self.query_one("#words", Input).value.strip() != mapping.text:

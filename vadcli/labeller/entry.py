@@ -77,7 +77,7 @@ def label_interactive(
     stdout: TextIO | None = None,
     relabel: bool = False,
     motion: str = "gif",
-    motion_dir: Path | None = None,
+    motion_dir: str | Path | None = None,
     lexicon: str | None = None,
     fps: float = DEFAULT_FPS,
     argv: Sequence[str] = (),

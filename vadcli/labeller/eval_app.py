@@ -7,12 +7,13 @@ Each answer is appended to the ``AnswerLog`` (fsynced) the moment it is confirme
 from __future__ import annotations
 
 import asyncio
+import concurrent.futures
 import contextlib
 import threading
 import time
 from asyncio import Future
 from collections.abc import Callable, Sequence
-from typing import Any, ClassVar
+from typing import ClassVar
 
 from rich.text import Text
 from textual.app import App, ComposeResult
@@ -29,13 +30,13 @@ from vadcli.labeller.human_eval import (
     likert_answer,
 )
 from vadcli.labeller.terminal_render import DEFAULT_FPS, AnimationPreparer, TerminalAnimation, preferred_rows
-from vadcli.labeller.widgets import AnimationView, HelpScreen, playback_text
+from vadcli.labeller.widgets import AnimationView, HelpScreen, call_in_app, playback_text
 
 EVAL_HELP = """[b]vad evaluate — human[/b]
 
-[b]Motion[/b]   space pause/play · r replay · + / - speed · , / . one frame back / forward
-[b]Likert[/b]   1 … 7: 1 = clearly the first emotion, 4 = equal / unsure, 7 = clearly the second
-[b]Choice[/b]   press the number of the emotion shown most, then of the second most
+[b]Motion[/b]   space pause / play · r replay · + / - speed · , / . one frame back / on
+[b]Likert[/b]   1 … 7: 1 = clearly the first emotion · 4 = equal or unsure · 7 = clearly the second
+[b]Choice[/b]   the number of the emotion shown most, then of the one shown second most
 [b]Answer[/b]   Enter confirms · Backspace clears · ? help · q or Ctrl-C quit (answers so far are kept)
 
 Press any key to close this help."""
@@ -136,8 +137,9 @@ class EvaluationApp(App[None]):
         try:
             self.work()
         finally:
-            with contextlib.suppress(RuntimeError):  # the app has already closed
-                self.call_from_thread(self.exit)
+            if self.is_running:
+                with contextlib.suppress(RuntimeError, concurrent.futures.CancelledError):  # closed meanwhile
+                    self.call_from_thread(self.exit)
 
     def on_unmount(self) -> None:
         if self._preparer is not None:
@@ -186,7 +188,9 @@ class EvaluationApp(App[None]):
                 self.view.show(future.result())
             else:
                 self.view.show_message("drawing the motion …")
-                future.add_done_callback(lambda done: self._from_pool(question.uid, done))
+                future.add_done_callback(
+                    lambda done: call_in_app(self, self._motion_ready, question.uid, done)
+                )
         for later in self.questions[self.index + 1 :]:
             if later.uid != question.uid:
                 preparer.request(later.uid, later.trajectory, columns, rows)
@@ -196,13 +200,9 @@ class EvaluationApp(App[None]):
         self._update_choices()
         self._update_bars()
 
-    def _from_pool(self, uid: str, done: Future[TerminalAnimation] | Any) -> None:
-        with contextlib.suppress(RuntimeError):
-            self.call_from_thread(self._motion_ready, uid, done)
-
-    def _motion_ready(self, uid: str, done: Any) -> None:
+    def _motion_ready(self, uid: str, done: concurrent.futures.Future[TerminalAnimation]) -> None:
         question = self.current
-        if question is not None and question.uid == uid and not done.cancelled():
+        if question is not None and question.uid == uid and not done.cancelled() and done.exception() is None:
             self.view.show(done.result())
 
     def _update_choices(self) -> None:
@@ -250,7 +250,7 @@ class EvaluationApp(App[None]):
             title.append(f"question {self.index + 1} of {len(self.questions)}", style="bold")
             title.append(f"  ·  motion {self.motion_numbers[question.uid]} of {len(self.motion_numbers)}")
         title.append(f"  ·  {minutes:02d}:{seconds:02d}  ·  ")
-        title.append(f"✓ {len(self.answer_log.answers)} answers saved", style="green")
+        title.append(f"✓ saved: {len(self.answer_log.answers)} answers", style="green")
         playback = playback_text(self.view, self.size.width)
         if (title.plain, playback.plain) != self._bars:  # redraw only what changed
             self._bars = (title.plain, playback.plain)

@@ -242,7 +242,7 @@ class HumanEvaluator:
         evaluator: str = "human",
         seed: int = 0,
         motion: str = "gif",
-        motion_dir: Path | None = None,
+        motion_dir: str | Path | None = None,
         animation_fps: float = DEFAULT_FPS,
     ) -> None:
         """``plain``: True for plain lines, False for the app, None (default) for the app when both
@@ -389,7 +389,7 @@ class _AppReporter:
     def info(self, message: str) -> None:
         app = self.evaluator._app
         if app is not None:
-            with contextlib.suppress(RuntimeError):  # the app is not running (yet or any more)
+            with contextlib.suppress(RuntimeError, concurrent.futures.CancelledError):  # app not running
                 app.call_from_thread(app.show_progress, message)
 
     def warn(self, message: str) -> None:
@@ -440,7 +440,7 @@ def run_plain_evaluation(
     stdin: TextIO,
     stdout: TextIO,
     motion: str = "gif",
-    motion_dir: Path | None = None,
+    motion_dir: str | Path | None = None,
 ) -> None:
     """Ask each question on a line; stops quietly at ``q`` or the end of input."""
     from vadcli.labeller.plain import MotionFiles

@@ -74,11 +74,11 @@ class HasMotion(Protocol):
 class MotionFiles:
     """Writes each query's motion file in a background thread, one query ahead."""
 
-    def __init__(self, kind: str, folder: Path | None) -> None:
+    def __init__(self, kind: str, folder: str | Path | None) -> None:
         if kind not in MOTION_KINDS:
             raise InvalidInputError(f"motion display must be one of {', '.join(MOTION_KINDS)}, got {kind!r}")
         self.kind = kind
-        self.folder = folder
+        self.folder = Path(folder) if folder is not None else None
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="vad-motion")
         self._futures: dict[str, Future[Path]] = {}
 
@@ -110,7 +110,7 @@ def run_plain(
     stdin: TextIO,
     stdout: TextIO,
     motion: str = "gif",
-    motion_dir: Path | None = None,
+    motion_dir: str | Path | None = None,
     clock: Callable[[], float] | None = None,
 ) -> None:
     """Label until every query has a label, the person quits, or the input ends."""
@@ -140,6 +140,7 @@ def run_plain(
     )
     if store.resumed:
         say(f"resuming: {queue.labelled} of {queue.total} already labelled in {store.output_path}")
+    shown: tuple[int, str, int] | None = None
     try:
         while True:
             if queue.done:
@@ -162,22 +163,24 @@ def run_plain(
             item = queue.current
             assert item is not None
             number = queue.index + 1
-            minutes, seconds = divmod(int(now() - started), 60)
-            existing = store.label_for(item.uid)
-            note = f", labelled {existing.vad} (a new answer replaces it)" if existing else ""
-            say(
-                f"\nquery {number} of {queue.total} · {queue.labelled} labelled · "
-                f"{minutes:02d}:{seconds:02d} · {item.trajectory.duration_s:.1f} s motion{note}"
-            )
-            future = motions.request(item, number)
-            if future is not None:
-                try:
-                    say(f"  motion: {future.result()}")
-                except VadError as error:
-                    say(f"  motion: not available ({error})")
-            upcoming = queue.upcoming
-            if upcoming is not None:
-                motions.request(upcoming, queue.items.index(upcoming) + 1)
+            if shown != (number, item.uid, len(store.own)):  # a new query (or the same one again)
+                shown = (number, item.uid, len(store.own))
+                minutes, seconds = divmod(int(now() - started), 60)
+                existing = store.label_for(item.uid)
+                note = f", labelled {existing.vad} (a new answer replaces it)" if existing else ""
+                say(
+                    f"\nquery {number} of {queue.total} · {queue.labelled} labelled · "
+                    f"{minutes:02d}:{seconds:02d} · {item.trajectory.duration_s:.1f} s motion{note}"
+                )
+                future = motions.request(item, number)
+                if future is not None:
+                    try:
+                        say(f"  motion: {future.result()}")
+                    except VadError as error:
+                        say(f"  motion: not available ({error})")
+                upcoming = queue.upcoming
+                if upcoming is not None:
+                    motions.request(upcoming, queue.items.index(upcoming) + 1)
             line = ask("V, A, D or words > ")
             if line is None:
                 return

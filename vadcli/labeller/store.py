@@ -6,6 +6,11 @@ every undo: the session is written to a temporary file in the output's folder, f
 (``fsync``), renamed over the output (``os.replace``, atomic) and the folder is synced, so a crash,
 Ctrl-C, a closed terminal or a power cut leaves either the previous complete file or the new one.
 
+Saving happens in the calling thread (plain mode: the next prompt appears only once the label is on
+disk), or, after ``save_in_background()`` (the app), in one writer thread, so that the next query
+appears at once however large the session; ``flush``/``close`` wait for it, and a failed save is kept
+in ``save_error`` (the next change writes everything again).
+
 Resume: when the output already exists and holds the same trajectories as the input (same uids in the
 same order), its labels are taken back and the queue starts at the first query without one.
 """
@@ -67,6 +72,19 @@ def write_session_durably(session: Session, path: Path) -> None:
         if temp.exists():
             temp.unlink()
     _fsync_folder(folder)
+
+
+def _check_writable(path: Path) -> None:
+    """Fail now, before anyone labels, if ``path``'s folder is missing or read-only."""
+    folder = path.parent if str(path.parent) else Path(".")
+    if not folder.is_dir():
+        raise OutputError(f"{path}: folder {folder} does not exist")
+    try:
+        handle, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".check", dir=folder)
+    except OSError as error:
+        raise OutputError(f"{path}: cannot write in {folder} ({error.strerror or error})") from None
+    os.close(handle)
+    os.unlink(name)
 
 
 @dataclass
@@ -133,6 +151,7 @@ class LabelStore:
         )
         if output.exists():
             store._resume(load_session(output).session)
+        _check_writable(output)
         return store
 
     def _resume(self, previous: Session) -> None:

@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
+import concurrent.futures
+import contextlib
+import threading
 import time
 from collections.abc import Callable
-from typing import ClassVar
+from typing import Any, ClassVar
 
 from rich.segment import Segment
 from rich.style import Style
 from rich.text import Text
 from textual import events
-from textual.app import ComposeResult
+from textual.app import App, ComposeResult
 from textual.binding import Binding, BindingType
 from textual.css.scalar import Scalar
 from textual.message import Message
@@ -21,6 +24,19 @@ from textual.widget import Widget
 from textual.widgets import Static
 
 from vadcli.labeller.terminal_render import TerminalAnimation
+
+
+def call_in_app(app: App[Any], callback: Callable[..., Any], *args: Any) -> None:
+    """Run ``callback(*args)`` in the app's thread, from any thread (a future's done-callback runs in
+    whichever thread completes it, or at once when it is already done); nothing if the app closed."""
+    if not app.is_running:
+        return
+    if threading.get_ident() == app._thread_id:
+        callback(*args)
+        return
+    with contextlib.suppress(RuntimeError, concurrent.futures.CancelledError):
+        app.call_from_thread(callback, *args)
+
 
 SPEEDS = (0.25, 0.5, 1.0, 1.5, 2.0, 4.0)
 END_HOLD_S = 1.0
@@ -254,7 +270,7 @@ class HelpScreen(ModalScreen[None]):
 
     DEFAULT_CSS = """
     HelpScreen { align: center middle; }
-    HelpScreen > Static { width: auto; max-width: 96; height: auto; padding: 1 2; border: round $accent;
+    HelpScreen > Static { width: auto; max-width: 108; height: auto; padding: 1 3;
                           background: $panel; }
     """
 
@@ -279,7 +295,7 @@ def playback_text(view: AnimationView, width: int) -> Text:
     text = Text()
     if animation is None:
         return text
-    text.append("▶ " if view.playing else "⏸ ", style="bold")
+    text.append("▶ playing " if view.playing else "‖ paused  ", style="bold")
     text.append(f"{view.position_s:4.1f} / {animation.duration_s:4.1f} s  ")
     bar = max(5, min(40, width - 40))
     filled = round(view.position_s / max(animation.duration_s, 1e-9) * bar)

@@ -99,7 +99,7 @@ def cost_from_output(architecture: Architecture, output: Symbolic, target: Symbo
     return ca.sumsqr(output - target) / 3.0
 
 
-def casadi_style_function(architecture: Architecture, steps: int, symbolic: type = ca.SX) -> ca.Function:
+def casadi_style_function(architecture: Architecture, steps: int, symbolic: Any = ca.SX) -> ca.Function:
     """``style_cost(features (steps, F), weights (n,), target (3,)) -> scalar`` as a CasADi Function.
 
     ``weights`` is ``flatten_weights``'s vector. For kind "cost" the target is accepted and ignored.
@@ -113,7 +113,7 @@ def casadi_style_function(architecture: Architecture, steps: int, symbolic: type
     )
 
 
-def casadi_output_function(architecture: Architecture, steps: int, symbolic: type = ca.SX) -> ca.Function:
+def casadi_output_function(architecture: Architecture, steps: int, symbolic: Any = ca.SX) -> ca.Function:
     """``output(features (steps, F), weights (n,)) -> (3,) or (H2,)``: the network's forward pass."""
     features = symbolic.sym("features", steps, architecture.feature_dim)
     flat = symbolic.sym("weights", weight_count(architecture))

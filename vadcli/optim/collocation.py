@@ -36,7 +36,7 @@ import math
 import time
 from collections.abc import Callable, Hashable
 from dataclasses import asdict, dataclass, field
-from typing import Any, Literal, Protocol
+from typing import TYPE_CHECKING, Any, Literal, Protocol
 
 import casadi as ca
 import numpy as np
@@ -45,6 +45,9 @@ from vadcli.errors import InvalidInputError
 from vadcli.model import casadi_net
 from vadcli.model.style_net import Architecture, StyleTerm
 from vadcli.types import VAD, FloatArray, SolveRecord, Task, Trajectory
+
+if TYPE_CHECKING:
+    from robots.base import RobotSpec
 
 DEFAULT_ALPHA = 1e5
 """The release's style coefficient (the style cost ``mean_d (f - e)^2`` is at most 4)."""
@@ -66,6 +69,7 @@ _STATUS = {
 class CollocationRobot(Protocol):
     """What a robot offers this transcription (see robots.cassie.model.Cassie)."""
 
+    spec: RobotSpec
     parameters: Hashable
     state_low: FloatArray
     state_high: FloatArray
@@ -148,6 +152,9 @@ def _ipopt_options(options: CollocationOptions, stage: Stage) -> dict[str, Any]:
         "ipopt.linear_solver": options.linear_solver,
         "ipopt.max_iter": options.max_iter_base if stage == "base" else options.max_iter_style,
     }
+    if options.linear_solver == "mumps":
+        # AMD ordering: measured 10-25% faster than MUMPS's automatic choice on these KKT systems.
+        opts["ipopt.mumps_pivot_order"] = 0
     if stage == "style":
         opts["ipopt.mu_init"] = options.style_mu_init
         opts["ipopt.hessian_approximation"] = options.hessian
@@ -157,14 +164,12 @@ def _ipopt_options(options: CollocationOptions, stage: Stage) -> dict[str, Any]:
 
 
 # ----------------------------------------------------------------------------- derivatives
-def _triplet_sum(entries: dict[tuple[int, int], ca.SX], size: int) -> ca.SX:
-    if not entries:
-        return ca.SX(size, size)
-    rows, cols = zip(*entries.keys(), strict=True)
-    return ca.SX.triplet(list(rows), list(cols), ca.vertcat(*entries.values()), size, size)
+def _row_sum(matrix: Any) -> Any:
+    """Sum over columns (CasADi's sum2; typed loosely, the stubs' overloads confuse mypy)."""
+    return ca.sum2(matrix)
 
 
-def _pool_hessian(
+def _pool_derivatives(
     robot: CollocationRobot,
     architecture: Architecture,
     steps: int,
@@ -175,11 +180,13 @@ def _pool_hessian(
     lam_mean: ca.SX,
     lam_sum: ca.SX,
     size: int,
-) -> ca.SX:
-    """Hessian of ``lam_mean . (m - mean h) + lam_sum . (q - sum exp(h - c))`` over the decision vector.
+) -> tuple[ca.SX, ca.SX]:
+    """Jacobian rows and Lagrangian Hessian of the pooling equalities ``m - mean_n h_n`` and
+    ``q - sum_n exp(h_n - c)`` over the decision vector (size ``size``; m and q are its last 2 H1).
 
-    Each waypoint's h depends only on its own state and T, so the Hessian is a sum of 13 x 13 blocks,
-    derived once on a one-waypoint function and inlined per waypoint.
+    Each waypoint's h depends only on its own state and T, so the Jacobian is a row of 2 H1 x 13 blocks
+    and the Hessian a sum of 13 x 13 blocks: derived once on a one-waypoint function and inlined per
+    waypoint. (CasADi's own colouring of these dense rows takes ~10x longer to build.)
     """
     width = architecture.waypoint_hidden
     state = ca.SX.sym("x", 12)
@@ -193,19 +200,30 @@ def _pool_hessian(
         robot.casadi_features(state, time_total / steps),
         casadi_net.unflatten_weights(architecture, w),
     )
-    lagrangian = -ca.dot(mu, hidden) / steps - ca.dot(nu, ca.exp(hidden - c))
+    terms = ca.vertcat(-hidden / steps, -ca.exp(hidden - c))
     local = ca.vertcat(time_total, state)
-    block = ca.Function("pool_block", [local, mu, nu, c, w], [ca.hessian(lagrangian, local)[0]])
-    pattern = block.sparsity_out(0)
-    block_rows, block_cols = pattern.get_triplet()
-    entries: dict[tuple[int, int], ca.SX] = {}
+    lagrangian = ca.dot(ca.vertcat(mu, nu), terms)
+    block = ca.Function(
+        "pool_block", [local, mu, nu, c, w], [ca.jacobian(terms, local), ca.hessian(lagrangian, local)[0]]
+    )
+    jacobians, hessians = [], []
     for n in range(steps):
-        value = block(ca.vertcat(duration, states[:, n]), lam_mean, lam_sum, shift, weights)
-        index = [0, *range(1 + 12 * n, 13 + 12 * n)]
-        for k, (r, col) in enumerate(zip(block_rows, block_cols, strict=True)):
-            key = (index[r], index[col])
-            entries[key] = entries[key] + value.nz[k] if key in entries else value.nz[k]
-    return _triplet_sum(entries, size)
+        jac_value, hess_value = block(ca.vertcat(duration, states[:, n]), lam_mean, lam_sum, shift, weights)
+        jacobians.append(jac_value)
+        hessians.append(hess_value)
+    rest = size - 1 - 12 * steps - 2 * width  # the controls
+    jacobian = ca.horzcat(
+        sum(j[:, 0] for j in jacobians),
+        *[j[:, 1:] for j in jacobians],
+        ca.SX(2 * width, rest),
+        ca.SX.eye(2 * width),
+    )
+    tail = size - 1 - 12 * steps
+    top = ca.horzcat(sum(h[0, 0] for h in hessians), *[h[0, 1:] for h in hessians], ca.SX(1, tail))
+    middle = ca.horzcat(ca.vertcat(*[h[1:, 0] for h in hessians]), ca.diagcat(*[h[1:, 1:] for h in hessians]))
+    middle = ca.horzcat(middle, ca.SX(12 * steps, tail))
+    hessian = ca.vertcat(top, middle, ca.SX(tail, size))
+    return jacobian, hessian
 
 
 @dataclass(frozen=True)
@@ -221,38 +239,44 @@ class _Pieces:
     lam_g: ca.SX
 
 
-def _jacobian_and_hessian(pieces: _Pieces, extra_hessian: ca.SX | None) -> dict[str, ca.Function]:
-    """Constraint Jacobian and Lagrangian Hessian assembled block by block.
+def _jacobian_and_hessian(
+    pieces: _Pieces, pool: tuple[ca.SX, ca.SX] | None, with_hessian: bool
+) -> dict[str, ca.Function]:
+    """Constraint Jacobian (and Lagrangian Hessian) assembled block by block.
 
-    CasADi colours the whole Jacobian at once; the pooling rows are dense over every knot and the final
-    time's column is dense over every row, which makes that colouring take ~10 s. Per block it is well
-    under a second. ``extra_hessian`` is added (the pooling blocks, whose terms are then left out here).
+    ``pool`` gives the pooling equalities' (equality blocks 1 and 2) Jacobian rows and Hessian; the
+    other blocks are differentiated by CasADi, block by block (colouring the whole Jacobian at once,
+    dense rows and the final time's dense column together, takes ~10 s).
     """
     blocks = [*pieces.equalities, *pieces.inequalities]
     g = ca.vertcat(*blocks)
-    jacobian = ca.vertcat(*[ca.jacobian(block, pieces.decision) for block in blocks])
+    parts = [
+        ca.SX(0, 0) if pool is not None and index in (1, 2) else ca.jacobian(block, pieces.decision)
+        for index, block in enumerate(blocks)
+    ]
     lagrangian = pieces.lam_f * pieces.objective
     offset = 0
     for index, block in enumerate(blocks):
         rows = int(block.numel())
-        is_pool = extra_hessian is not None and index in (1, 2)
-        if not is_pool:
+        if pool is None or index not in (1, 2):
             lagrangian = lagrangian + ca.dot(pieces.lam_g[offset : offset + rows], block)
         offset += rows
-    hessian = ca.hessian(lagrangian, pieces.decision)[0]
-    if extra_hessian is not None:
-        hessian = hessian + extra_hessian
+    if pool is not None:
+        parts = [parts[0], pool[0], *parts[3:]]
     inputs = [pieces.decision, pieces.parameters]
-    return {
-        "jac_g": ca.Function("nlp_jac_g", inputs, [g, jacobian], ["x", "p"], ["g", "jac_g_x"]),
-        "hess_lag": ca.Function(
+    out = {"jac_g": ca.Function("nlp_jac_g", inputs, [g, ca.vertcat(*parts)], ["x", "p"], ["g", "jac_g_x"])}
+    if with_hessian:
+        hessian = ca.hessian(lagrangian, pieces.decision)[0]
+        if pool is not None:
+            hessian = hessian + pool[1]
+        out["hess_lag"] = ca.Function(
             "nlp_hess_l",
             [*inputs, pieces.lam_f, pieces.lam_g],
             [ca.triu(hessian)],
             ["x", "p", "lam_f", "lam_g"],
             ["triu_hess_gamma_x_x"],
-        ),
-    }
+        )
+    return out
 
 
 class CollocationProblem:
@@ -293,8 +317,8 @@ class CollocationProblem:
             if self.lifting == "pool":
                 w = casadi_net.unflatten_weights(architecture, weights)
                 hidden = casadi_net.waypoint_hidden(architecture, features, w)
-                equalities.append(mean - ca.sum2(hidden) / steps)
-                equalities.append(sum_exp - ca.sum2(ca.exp(hidden - ca.repmat(shift, 1, steps))))
+                equalities.append(mean - _row_sum(hidden) / steps)
+                equalities.append(sum_exp - _row_sum(ca.exp(hidden - ca.repmat(shift, 1, steps))))
                 pooled = ca.vertcat(mean, shift + ca.log(sum_exp))
                 output = casadi_net.output_from_pool(architecture, pooled, w)
                 style = casadi_net.cost_from_output(architecture, output, target)
@@ -310,7 +334,7 @@ class CollocationProblem:
         self.n_equalities = int(sum(int(b.numel()) for b in equalities))
         self.n_lifted = 2 * width
         solver_options = _ipopt_options(options, stage)
-        if self.lifting == "pool" and options.hessian == "exact":
+        if self.lifting == "pool":
             assert architecture is not None
             pieces = _Pieces(
                 decision,
@@ -324,7 +348,7 @@ class CollocationProblem:
             n_dyn = 12 * steps
             lam_mean = pieces.lam_g[n_dyn : n_dyn + width]
             lam_sum = pieces.lam_g[n_dyn + width : n_dyn + 2 * width]
-            extra = _pool_hessian(
+            pool = _pool_derivatives(
                 robot,
                 architecture,
                 steps,
@@ -336,22 +360,7 @@ class CollocationProblem:
                 lam_sum,
                 self.n_decision,
             )
-            solver_options.update(_jacobian_and_hessian(pieces, extra))
-        elif self.lifting == "pool":
-            pieces = _Pieces(
-                decision,
-                parameters,
-                objective,
-                equalities,
-                inequalities,
-                ca.SX.sym("lam_f"),
-                ca.SX.sym("lam_g", 0),
-            )
-            blocks = [*equalities, *inequalities]
-            jacobian = ca.vertcat(*[ca.jacobian(block, decision) for block in blocks])
-            solver_options["jac_g"] = ca.Function(
-                "nlp_jac_g", [decision, parameters], [g, jacobian], ["x", "p"], ["g", "jac_g_x"]
-            )
+            solver_options.update(_jacobian_and_hessian(pieces, pool, options.hessian == "exact"))
         nlp = {"x": decision, "p": parameters, "f": objective, "g": g}
         self.nlp = nlp
         self.solver = ca.nlpsol(f"{stage}_{steps}", "ipopt", nlp, solver_options)
@@ -390,7 +399,11 @@ class CollocationProblem:
         return np.concatenate([hidden.mean(axis=1), np.exp(hidden - shift[:, None]).sum(axis=1)]), shift
 
     def pack(self, trajectory: Trajectory, lifted: FloatArray | None = None) -> FloatArray:
-        parts = [[trajectory.duration_s], trajectory.states[1:].reshape(-1), trajectory.controls.reshape(-1)]
+        parts: list[FloatArray] = [
+            np.array([trajectory.duration_s]),
+            trajectory.states[1:].reshape(-1),
+            trajectory.controls.reshape(-1),
+        ]
         if self.n_lifted:
             parts.append(np.zeros(self.n_lifted) if lifted is None else lifted)
         return np.concatenate(parts)
@@ -559,7 +572,7 @@ def plan_cassie(
     if len(tasks) != len(styles):
         raise InvalidInputError(f"got {len(tasks)} tasks but {len(styles)} styles; they must pair up")
     cache = DEFAULT_CACHE if cache is None else cache
-    feature_count = len(getattr(getattr(robot, "spec", None), "feature_names", ())) or None
+    feature_count = len(robot.spec.feature_names)
     bases: dict[str, _Solved] = {}
     out: list[Trajectory] = []
     for index, (task, style) in enumerate(zip(tasks, styles, strict=True)):
@@ -571,7 +584,7 @@ def plan_cassie(
             alpha = float(options.alpha if options.alpha is not None else style.alpha)
             if not (math.isfinite(alpha) and alpha >= 0):
                 raise InvalidInputError(f"alpha must be a finite number >= 0, got {alpha!r}")
-            if feature_count is not None and style.architecture.feature_dim != feature_count:
+            if style.architecture.feature_dim != feature_count:
                 raise InvalidInputError(
                     f"the network expects {style.architecture.feature_dim} features per waypoint, "
                     f"the robot gives {feature_count}"

@@ -32,8 +32,6 @@ from robots.cassie.model import (
     GOAL_TOLERANCE,
     STEPS_PER_PHASE,
     Cassie,
-    local_velocity,
-    touchdown_offset,
 )
 from vadcli.errors import InvalidInputError, OutputError
 from vadcli.types import FloatArray, Trajectory
@@ -150,11 +148,7 @@ class Gait:
         feet = _CASSIE.foot_positions(states)  # (P, 2), centred under the pelvis
         phases = feet.shape[0]
         # Where the next foot would land after the last phase: the touchdown rule at the final knot.
-        final = states[-1]
-        forward, lateral = local_velocity(final[3], final[4], final[8], np)
-        along, across = touchdown_offset(final[2], forward, lateral, np)
-        cos, sin = math.cos(final[8]), math.sin(final[8])
-        last = final[:2] - np.array([cos * along - sin * across, sin * along + cos * across])
+        last = _CASSIE.touchdown_foot(states[-1])
         centres = np.vstack([feet, last[None, :]])
         touchdown_knots = [min(STEPS_PER_PHASE * j, steps) for j in range(phases + 1)]
         yaws = states[touchdown_knots, 8]

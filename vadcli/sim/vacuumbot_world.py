@@ -1,6 +1,7 @@
 """A pymunk world that executes a planned VacuumBot trajectory and reports how well it was followed.
 
-The planning model (``robots.vacuumbot.model``) is a discrete-time semi-implicit Euler model; this world
+The planning model (``robots.vacuumbot.model``) is a discrete-time model (constant acceleration per
+interval, positions from the mean velocity); this world
 is continuous physics sub-stepped at ``substep_s``. A feedback controller tracks the plan.
 
 Bodies (pymunk, y up, pixels, seconds, gravity 450 px/s^2 down; masses are relative, chassis = 1):
@@ -42,12 +43,11 @@ by saturation is recovered without overshoot. The planned controls are used only
 Friction is horizontal viscous damping ``-friction * v`` (1/s, the model's friction parameter), which the
 controller does not know about.
 
-A semi-implicit Euler plan is not exactly reproducible by continuous motion with the same acceleration
-limits: its first interval of constant acceleration ``a`` moves ``a dt^2``, continuous motion
-``a dt^2 / 2``. Plans that keep well inside the limits are tracked within a fraction of a pixel; with
-saturated controls the executed motion lags by up to about ``a dt t / 2`` (e.g. 25 px for u_x = 1 held
-0.8 s), and a jump's take-off waypoint is ~20 px low while the apex matches within a few percent; the
-wheels' landing shows as a few px of crouch.
+Plans that keep well inside the limits are tracked within a fraction of a pixel; with saturated
+controls the controller's catch-up leaves a few pixels (about 5 px for u_x = 1 held 0.8 s), a jump's
+apex matches within a few percent, and the wheels' landing shows as a few px of crouch. (An earlier
+planning model used semi-implicit Euler steps, whose first interval of constant acceleration moved
+``a dt^2`` instead of ``a dt^2 / 2``; plans then led the executed motion by up to 25 px.)
 """
 
 from __future__ import annotations
