@@ -20,6 +20,7 @@ import pytest
 
 from robots.vacuumbot import VacuumBot
 from vadcli.errors import Interrupted, OutputError, PreconditionError, UnknownWordError
+from vadcli.evaluation import EvaluationItem
 from vadcli.labeller.human_eval import (
     AnswerLog,
     HumanEvaluator,
@@ -37,7 +38,7 @@ from vadcli.labeller.terminal_render import (
     image_to_cells,
 )
 from vadcli.session.io import read_session, write_session
-from vadcli.session.model import Label, Session, StoredTrajectory
+from vadcli.session.model import Label, ModelRecord, Session, StoredTrajectory
 from vadcli.types import VAD, Task, Trajectory
 
 ROBOT = VacuumBot()
@@ -687,7 +688,8 @@ def test_every_robot_gets_frames_of_the_asked_size(robot: str) -> None:
         trajectory = Trajectory(Task(robot, params), states, np.zeros((steps, 6)), np.full(steps, 0.1))
     image = drawer_for(robot)(trajectory, 0.3, (90, 30))
     assert image.size == (90, 30) and image.mode == "RGB"
-    assert len(set(image.getdata())) > 3, "something is drawn"
+    colours = image.getcolors(maxcolors=1 << 16)
+    assert colours is not None and len(colours) > 3, "something is drawn"
 
 
 def test_animation_frames_and_preparer() -> None:
@@ -717,10 +719,7 @@ def test_write_mp4(tmp_path: Path) -> None:
 
 
 # ------------------------------------------------------------------------------------ vad evaluate
-def _evaluation_setup(emotions: int = 4) -> tuple[object, list[object], list[StoredTrajectory]]:
-    from vadcli.evaluation import EvaluationItem
-    from vadcli.session.model import ModelRecord
-
+def _evaluation_setup(emotions: int = 4) -> tuple[ModelRecord, list[EvaluationItem], list[StoredTrajectory]]:
     model = ModelRecord(
         method="ours", robot="vacuumbot", architecture={}, networks={"vad": {"w": np.zeros(1)}}
     )
@@ -743,7 +742,7 @@ def test_human_evaluation_in_the_app_makes_the_same_metrics_file(tmp_path: Path)
 
     model, items, stored = _evaluation_setup()
     simulated = SimulatedEvaluator(ROBOT)
-    expected = score(model, items, stored, simulated, 4, 1, 0, EvaluationOptions())  # type: ignore[arg-type]
+    expected = score(model, items, stored, simulated, 4, 1, 0, EvaluationOptions())
     answers = tmp_path / "answers.jsonl"
     asked: list[str] = []
 
@@ -780,7 +779,7 @@ def test_human_evaluation_in_the_app_makes_the_same_metrics_file(tmp_path: Path)
         return drive
 
     def evaluate(evaluator: HumanEvaluator):  # type: ignore[no-untyped-def]
-        return score(model, items, stored, evaluator, 4, 1, 0, EvaluationOptions())  # type: ignore[arg-type]
+        return score(model, items, stored, evaluator, 4, 1, 0, EvaluationOptions())
 
     human = HumanEvaluator(plain=False, answers_path=answers, evaluator="eve", animation_fps=10.0)
     human._run_app = driver(stop_after=3)  # type: ignore[method-assign]
@@ -807,9 +806,7 @@ def test_human_evaluation_in_plain_mode_through_score(tmp_path: Path) -> None:
     model, items, stored = _evaluation_setup(emotions=2)
     # With two emotions "1" answers both kinds: a Likert 1 ("clearly sadness"), or the first offered.
     human = HumanEvaluator(plain=True, stdin=io.StringIO("1\n" * 4), stdout=io.StringIO(), motion="none")
-    result = human.run(
-        lambda evaluator: score(model, items, stored, evaluator, 2, 1, 0, EvaluationOptions())  # type: ignore[arg-type]
-    )
+    result = human.run(lambda evaluator: score(model, items, stored, evaluator, 2, 1, 0, EvaluationOptions()))
     qualities = {record.emotion: record.quality for record in result.records}
     assert qualities == {"sadness": 7.0, "joy": 1.0}  # 1 means "clearly sadness": right for sadness only
     assert all(record.choices[0] == record.offered[0] for record in result.records)

@@ -202,15 +202,33 @@ def label(
     ] = None,
     labeller: Annotated[str | None, typer.Option(help="Name recorded with each label.")] = None,
     relabel: Annotated[bool, typer.Option(help="Label already-labelled trajectories again.")] = False,
+    plain: Annotated[bool, typer.Option("--plain", help="Prompt line by line (no full-screen app).")] = False,
+    motion: Annotated[str, typer.Option(help="Plain mode: show motions as gif | strip | none.")] = "gif",
+    motion_dir: Annotated[Path | None, typer.Option(help="Plain mode: folder for motion files.")] = None,
+    lexicon: Annotated[str | None, typer.Option(help="Word lexicon for typed words.")] = None,
+    fps: Annotated[float, typer.Option(help="Animation frames per second in the terminal.")] = 30.0,
     quiet: Quiet = False,
 ) -> None:
-    """Attach VAD labels to a session's trajectories (simulated human or CSV)."""
+    """Label a session's trajectories: a person in the terminal (default), the simulated human, or a CSV.
+
+    A person watches each motion and answers with sliders or words; every accepted label is saved at
+    once, and running the same command again resumes where it stopped.
+    """
     from vadcli.commands.label import LabelOptions, run_csv, run_simulated
     from vadcli.errors import InvalidOptionError
 
-    if simulated == (from_csv is not None):
-        raise InvalidOptionError("choose exactly one labeller: --simulated or --from-csv FILE")
+    if simulated and from_csv is not None:
+        raise InvalidOptionError("choose one labeller: --simulated, --from-csv FILE, or neither (a person)")
     _check_output(output, [session_file])
+    if not simulated and from_csv is None:
+        from vadcli.labeller import label_interactive
+
+        added = label_interactive(
+            session_file, output, labeller=labeller, plain=plain, relabel=relabel, motion=motion,
+            motion_dir=motion_dir, lexicon=lexicon, fps=fps, argv=["vad", *sys.argv[1:]],
+        )
+        _reporter(quiet).info(f"{added} labels this run → {output}")
+        return
     report = _reporter(quiet)
     loaded = _load([session_file])[0]
     if simulated:
@@ -384,12 +402,11 @@ def demo(
 @app.command()
 def render(
     session_file: Annotated[str, typer.Argument(help="Session file with trajectories.")],
-    output: Annotated[Path, typer.Option("--output", "-o", help="out.gif or out.png")],
+    output: Annotated[Path, typer.Option("--output", "-o", help="out.gif, out.png or out.mp4")],
     index: Annotated[int, typer.Option(help="Which trajectory (0-based).")] = 0,
 ) -> None:
-    """Draw one trajectory of a file as an animated GIF or a PNG frame strip."""
+    """Draw one trajectory of a file as an animated GIF, an MP4 video or a PNG frame strip."""
     from vadcli.errors import InvalidOptionError
-    from vadcli.exports import write_gif_for, write_strip_for
 
     loaded = _load([session_file])[0]
     items = loaded.session.trajectories
@@ -399,13 +416,11 @@ def render(
         )
     traj = items[index].trajectory
     caption = items[index].target_name or (str(traj.target) if traj.target else None)
-    suffix = output.suffix.lower()
-    if suffix == ".gif":
-        write_gif_for(loaded.session.robot, traj, output, caption=caption)
-    elif suffix == ".png":
-        write_strip_for(loaded.session.robot, traj, output, caption=caption)
-    else:
-        raise InvalidOptionError(f"{output}: choose a .gif or .png output")
+    if output.suffix.lower() not in (".gif", ".png", ".mp4"):
+        raise InvalidOptionError(f"{output}: choose a .gif, .png or .mp4 output")
+    from vadcli.labeller.video import write_motion
+
+    write_motion(traj, output, caption=caption)
 
 
 def _read_text(text: str) -> str:

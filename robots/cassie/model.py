@@ -49,6 +49,14 @@ Deliberate choices against the authors' release (research/anchor_cassie.md):
   1e-2); position is task geometry, not style, and the simulated human never reads it, so it is out.
 * **Yaw bound +-2 pi** (the release: +-pi), so a path around a cone never hits the wrap-around;
   features only see cos/sin of yaw.
+* **Kept as in the release:** the start (origin, z = 0.98, at rest, facing +x: ``start_yaw`` 0, so
+  with the alignment cost and 30 deg/s the robot first turns towards the goal), the state bounds, the
+  free final time and its bounds, the grid rule, the task sampler and the simulated human (on
+  waypoints 1..K; the release used 16-20 sub-sampled knots). ``CassieParameters.phases`` fixes the
+  grid for every task instead (one NLP to build rather than up to five).
+* **Warm start:** the release interpolated a straight line through the cones; ``initial_guess`` turns
+  in place, then walks a path pushed out of the keep-out circles, rolled out exactly (feasible
+  dynamics, no NaN anywhere: the NLP has no ``**``, ``sqrt`` or ``math.*`` on symbols).
 """
 
 from __future__ import annotations

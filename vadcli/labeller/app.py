@@ -299,7 +299,7 @@ class LabellerApp(App[None]):
             self.query_one("#words", Input).value = ""
             self._accept(numbers, source="human")
             return
-        self._status(f"mapping {text!r} …")
+        self._status(f"mapping {text!r} … (the first sentence takes a few seconds: the sentence model loads)")
         self._map_text(text)
 
     @work(thread=True, exclusive=True, group="map")

@@ -55,11 +55,20 @@ class WordLexiconTextToVad:
 
 
 def default_text_to_vad(lexicon: str | Path | None = None) -> TextToVad:
-    """The best mapping available: ``lexicon.text`` if it exists, else single words via the lexicon."""
+    """The best mapping available: ``lexicon.text`` (words, then the sentence model) if it exists,
+    else single words via the word lexicon. ``lexicon`` picks the word lexicon (default Warriner)."""
     try:
-        from lexicon import text as text_module  # type: ignore[attr-defined]
+        from lexicon import text as text_module
     except ImportError:
         return WordLexiconTextToVad(lexicon)
+    full = getattr(text_module, "text_to_vad", None)
+    if callable(full) and lexicon is not None:
+
+        def with_lexicon(text: str) -> tuple[VAD, str]:
+            result = full(text, lexicon=lexicon)
+            return result.vad, f"{result.source}:{result.backend}"
+
+        return with_lexicon
     for name in ("text_to_vad_for_labels", "text_to_vad"):
         function = getattr(text_module, name, None)
         if callable(function):

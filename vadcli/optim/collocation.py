@@ -609,7 +609,7 @@ def plan_cassie(
                     "style_cost": evaluate_style_cost(robot, base.trajectory, style, weights),
                 }
             )
-        meta: dict[str, Any] = {"base_solve": asdict(base_record)}
+        meta: dict[str, Any] = {"base_solve": asdict(base_record), "intervals": steps}
         if base.note:
             meta["base_note"] = base.note
         if style is None:

@@ -362,14 +362,30 @@ def write_session(session: Session, path: str | Path, *, inputs: Sequence[str | 
     try:
         with h5py.File(temp_name, "w", track_order=True) as handle:
             _write(handle, session)
+        with open(temp_name, "rb+") as synced:
+            os.fsync(synced.fileno())
         os.chmod(temp_name, 0o666 & ~_umask())
         os.replace(temp_name, target)
+        _fsync_folder(folder)
     except OSError as error:
         reason = "disk full" if error.errno == errno.ENOSPC else (error.strerror or _first_line(error))
         raise OutputError(f"{name}: cannot write ({reason}); nothing was changed") from None
     finally:
         if os.path.exists(temp_name):
             os.unlink(temp_name)
+
+
+def _fsync_folder(folder: Path) -> None:
+    try:
+        descriptor = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(descriptor)
+    except OSError:
+        pass
+    finally:
+        os.close(descriptor)
 
 
 def _umask() -> int:
