@@ -316,6 +316,7 @@ def test_casadi_network_matches_torch_values_and_gradients(kind: str) -> None:
         ours = float(function(features, flat, target))
         assert ours == pytest.approx(float(value.detach()), rel=1e-9, abs=1e-9)
         jac = np.asarray(gradient(features, flat, target)).reshape(12, steps).T
+        assert x.grad is not None
         assert np.abs(jac - x.grad.numpy()).max() <= 1e-9 * max(1.0, np.abs(x.grad.numpy()).max())
     output = casadi_net.casadi_output_function(architecture, steps)
     features = rng.normal(size=(steps, 12))
@@ -356,7 +357,7 @@ def test_gif_and_strip_read_back(solved: list[Trajectory], tmp_path) -> None:
     trajectory = solved[1]
     gif = render.write_gif(trajectory, tmp_path / "walk.gif", caption="sad?", fps=4, size=(240, 120))
     with Image.open(gif) as image:
-        assert image.n_frames > 1
+        assert getattr(image, "n_frames", 1) > 1
         assert image.size == (240, 120)
     strip = render.write_strip(trajectory, tmp_path / "walk.png", frames=3, caption="strip", size=(200, 100))
     with Image.open(strip) as image:

@@ -305,6 +305,9 @@ class Cassie:
         nominal_dt_s=NOMINAL_DT,
         network_hidden=(16, 32),
     )
+    alpha_unit = 100.0
+    """The style weight --alpha is given in units of the robot's base-cost scale: vad's default alpha
+    (1000) becomes the release's 1e5 for Cassie, whose base cost holds 1e3 * T and a 1e6 goal term."""
 
     state_low = STATE_LOW
     state_high = STATE_HIGH
@@ -612,8 +615,8 @@ class Cassie:
         terminal += p.terminal_velocity_weight * ca.sumsqr(final[list(VELOCITY_ROWS)])
         return (dt / NOMINAL_DT) * ca.sum2(running) + p.time_weight * duration + terminal
 
-    def casadi_features(self, waypoints: ca.SX, dt: ca.SX) -> ca.SX:
-        """Features (K, F) of waypoints (12, K), as ``features`` in CasADi."""
+    def casadi_features(self, waypoints: Any, dt: Any) -> Any:
+        """Features (K, F) of waypoints (12, K) (SX, or DM for numbers), as ``features`` in CasADi."""
         steps = waypoints.shape[1]
         rows = feature_rows([waypoints[i, :] for i in range(12)], dt, _CasadiOps)
         rows[-1] = ca.repmat(rows[-1], 1, steps)

@@ -61,7 +61,8 @@ def plan_trajectories(
     from vadcli.model.records import style_term
 
     robot = load_robot(robot_name)
-    terms = [style_term(model, t.vad, alpha, t.name) for t in targets]
+    effective_alpha = alpha * float(getattr(robot, "alpha_unit", 1.0))
+    terms = [style_term(model, t.vad, effective_alpha, t.name) for t in targets]
     if robot.spec.backend == "torch":
         from vadcli.optim.shooting import PlanOptions, plan
 
@@ -80,7 +81,9 @@ def plan_trajectories(
             return plan(torch_robot, tasks, terms, options, progress=progress)
     from vadcli.optim.collocation import CollocationOptions, plan_cassie
 
-    options_c = CollocationOptions()
+    options_c = CollocationOptions(
+        max_iter_base=max(base_iterations, 1), max_iter_style=max(style_iterations, 1)
+    )
     with report.progress(description, total=len(tasks)) as bar:
         styles: list[StyleTerm | None] = list(terms)
         return list(

@@ -69,11 +69,19 @@ _STATUS = {
 class CollocationRobot(Protocol):
     """What a robot offers this transcription (see robots.cassie.model.Cassie)."""
 
-    spec: RobotSpec
-    parameters: Hashable
-    state_low: FloatArray
-    state_high: FloatArray
-    control_bound: float
+    @property
+    def spec(self) -> RobotSpec: ...
+    @property
+    def parameters(self) -> Hashable:
+        """Frozen, hashable settings of the robot (part of the NLP cache key)."""
+        ...
+
+    @property
+    def state_low(self) -> FloatArray: ...
+    @property
+    def state_high(self) -> FloatArray: ...
+    @property
+    def control_bound(self) -> float: ...
 
     def validate_task(self, task: Task) -> None: ...
     def intervals(self, task: Task) -> int: ...
