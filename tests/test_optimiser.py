@@ -97,3 +97,14 @@ def test_style_terms_must_match_tasks() -> None:
 
     with pytest.raises(InvalidOptionError, match="2 tasks but 1 style terms"):
         plan(robot, batch, [None], FAST)
+
+
+def test_a_trajectory_does_not_depend_on_the_rest_of_its_batch() -> None:
+    robot, batch = tasks(4, seed=3)
+    model = untrained_model(robot, seed=1)
+    terms = [style_term(model, VAD(0.5, -0.5, 0.3), 1000.0) for _ in batch]
+    options = PlanOptions(restarts=3, base_iterations=30, style_iterations=60)
+    together = plan(robot, batch, terms, options)
+    alone = plan(robot, batch[:1], terms[:1], options)
+    np.testing.assert_allclose(together[0].states, alone[0].states, atol=1e-8)
+    assert together[0].meta["chosen_start"] == alone[0].meta["chosen_start"]

@@ -52,7 +52,7 @@ def test_round_trip_keeps_everything(tmp_path: Path) -> None:
     values=st.lists(
         st.tuples(*(st.floats(-1, 1, allow_nan=False) for _ in range(3))), min_size=1, max_size=3
     ),
-    text=st.text(max_size=40),
+    text=st.text(alphabet=st.characters(blacklist_characters="\x00"), max_size=40),
 )
 def test_labels_round_trip_for_any_valid_values(tmp_path: Path, values: list, text: str) -> None:
     session = small_session(3, labelled=False)
@@ -169,3 +169,9 @@ def test_merge_combines_files_and_rejects_mixed_robots() -> None:
 def test_layout_doc_is_generated_from_the_schema() -> None:
     doc = (Path(__file__).parent.parent / "docs" / "session-format.md").read_text(encoding="utf-8")
     assert S.layout_markdown() in doc
+
+
+def test_a_nul_in_label_text_is_refused_before_anything_is_written() -> None:
+    session = small_session(1, labelled=False)
+    with pytest.raises(InvalidInputError, match="NUL"):
+        Label(trajectory=session.trajectories[0].uid, vad=VAD(0, 0, 0), text="a\x00b")

@@ -15,6 +15,7 @@ Iteration caps only; no wall-clock caps.
 
 from __future__ import annotations
 
+import hashlib
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -147,11 +148,17 @@ class _Batch:
 
     def diversify(self, start_indices: Sequence[int]) -> None:
         """Start k > 0 from a different time step and with perturbed controls (deterministic)."""
-        generator = torch.Generator().manual_seed(12345)
-        noise = torch.randn(self.initial_controls.shape, generator=generator, dtype=torch.float64)
         for i, k in enumerate(start_indices):
             if k == 0:
                 continue
+            # The perturbation depends only on the task and the start, never on the rest of the batch.
+            digest = hashlib.sha256(f"{self.tasks[i].to_json()}|{k}".encode()).digest()
+            generator = torch.Generator().manual_seed(int.from_bytes(digest[:8], "little") % 2**63)
+            horizon = self.horizons[i]
+            noise_i = torch.zeros(self.initial_controls.shape[1:], dtype=torch.float64)
+            noise_i[:horizon] = torch.randn(
+                (horizon, self.initial_controls.shape[2]), generator=generator, dtype=torch.float64
+            )
             factor = START_DT_FACTORS[k % len(START_DT_FACTORS)] if k < len(START_DT_FACTORS) else 1.0
             dt = min(
                 max(self.nominal_dt * factor, math.exp(self.log_low) * 1.01), math.exp(self.log_high) * 0.99
@@ -160,7 +167,7 @@ class _Batch:
             self.initial_logit[i] = math.log(fraction / (1.0 - fraction))
             scaled = self.initial_controls[i] * (self.nominal_dt / dt) ** 2 * (self.exponents > 0)
             scaled = scaled + self.initial_controls[i] * (self.exponents == 0)
-            perturbed = scaled + 0.15 * noise[i] * self.active[i, :, None]
+            perturbed = scaled + 0.15 * noise_i * self.active[i, :, None]
             self.initial_controls[i] = perturbed.clamp(-1.0, 1.0)
 
     def dt(self, logit: torch.Tensor) -> torch.Tensor:

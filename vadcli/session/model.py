@@ -69,6 +69,11 @@ class Label:
     text: str = ""
     text_backend: str = ""
 
+    def __post_init__(self) -> None:
+        for name in ("trajectory", "source", "labeller", "time", "text", "text_backend"):
+            if "\x00" in getattr(self, name):
+                raise InvalidInputError(f"label {name} contains a NUL character")
+
 
 @dataclass(frozen=True)
 class ModelRecord:
