@@ -224,8 +224,16 @@ def label(
         from vadcli.labeller import label_interactive
 
         added = label_interactive(
-            session_file, output, labeller=labeller, plain=plain, relabel=relabel, motion=motion,
-            motion_dir=motion_dir, lexicon=lexicon, fps=fps, argv=["vad", *sys.argv[1:]],
+            session_file,
+            output,
+            labeller=labeller,
+            plain=plain,
+            relabel=relabel,
+            motion=motion,
+            motion_dir=motion_dir,
+            lexicon=lexicon,
+            fps=fps,
+            argv=["vad", *sys.argv[1:]],
         )
         _reporter(quiet).info(f"{added} labels this run → {output}")
         return
@@ -515,7 +523,8 @@ def say(
     session, mapped = run(message, options, model=record, task=task, report=report)
     summary = describe(session, mapped)
     traj = session.trajectories[0].trajectory
-    caption = f'"{mapped.text[:40]}" V{mapped.vad.valence:+.2f} A{mapped.vad.arousal:+.2f} D{mapped.vad.dominance:+.2f}'
+    v, a, d = mapped.vad.as_array()
+    caption = f'"{mapped.text[:40]}" V{v:+.2f} A{a:+.2f} D{d:+.2f}'
     for path in outputs:
         suffix = path.suffix.lower()
         if suffix in (".h5", ".hdf5"):
@@ -558,7 +567,8 @@ def say(
         f"perceived V {pv:+.2f}  A {pa:+.2f}  D {pd:+.2f}   (the simulated human's reading of the motion)"
     )
     report.info(
-        f"solver    {solver['status']}, {solver['iterations']} iterations, {ok}; {summary['duration_s']:.1f} s motion"
+        f"solver    {solver['status']}, {solver['iterations']} iterations, {ok}; "
+        f"{summary['duration_s']:.1f} s motion"
     )
     for path in outputs:
         report.info(f"wrote     {path}")

@@ -37,7 +37,9 @@ def build(robot: str, rounds: int = 4, batch: int = 20, seed: int = 0) -> Path:
     from vadcli.commands import label, query, train
     from vadcli.session.io import write_session
 
-    sessions = []
+    from vadcli.session.model import Session
+
+    sessions: list[Session] = []
     model = None
     trained = None
     for round_index in range(rounds):
