@@ -36,7 +36,6 @@ def load_default_model(robot: str) -> ModelRecord:
 def build(robot: str, rounds: int = 4, batch: int = 20, seed: int = 0) -> Path:
     from vadcli.commands import label, query, train
     from vadcli.session.io import write_session
-
     from vadcli.session.model import Session
 
     sessions: list[Session] = []
