@@ -155,7 +155,7 @@ def main() -> None:
     parser.add_argument("--only", choices=("vacuumbot", "cassie", "language"), default=None)
     args = parser.parse_args()
     torch.set_num_threads(1)
-    console = Console()
+    console = Console(width=150)
     console.print(
         f"machine: {platform.machine()}, {platform.processor() or 'cpu'}, torch {torch.__version__}, 1 thread"
     )

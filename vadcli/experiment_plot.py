@@ -16,7 +16,7 @@ from vadcli.errors import OutputError, PreconditionError
 METHOD_LABELS = {"ours": "Ours", "sep": "SEP", "sep-all": "SEP-ALL"}
 METHOD_COLOURS = {"ours": "#1f77b4", "sep": "#d62728", "sep-all": "#2ca02c"}
 METRIC_LABELS = {"quality": "Quality (1-7)", "top1": "Top-1 accuracy", "top2": "Top-2 accuracy"}
-METRIC_LIMITS = {"quality": (1.0, 7.0), "top1": (0.0, 1.02), "top2": (0.0, 1.02)}
+METRIC_LIMITS = {"quality": (3.0, 7.0), "top1": (0.0, 1.02), "top2": (0.0, 1.02)}
 
 
 def draw_figure(

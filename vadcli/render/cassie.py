@@ -72,17 +72,18 @@ CSV_COLUMNS = (
     "x_m",
     "y_m",
     "z_m",
-    "roll_rad",
-    "pitch_rad",
-    "yaw_rad",
     "dx_m_s",
     "dy_m_s",
     "dz_m_s",
+    "roll_rad",
+    "pitch_rad",
+    "yaw_rad",
     "droll_rad_s",
     "dpitch_rad_s",
     "dyaw_rad_s",
 )
-"""Columns of ``export_csv``: the time and the 12 pelvis states in SI units (angles in radians)."""
+"""Columns of ``export_csv``: the time and the 12 pelvis states in ``STATE_NAMES`` order, SI units
+(angles in radians)."""
 
 _CASSIE = Cassie()
 
