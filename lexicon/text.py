@@ -49,11 +49,13 @@ def decode_text(raw: bytes, where: str = "text") -> str:
 
 
 def _sentence_model_or_none() -> Any:
+    from vadcli.errors import PreconditionError
+
     try:
         from lexicon.sentence import load_sentence_model
 
         return load_sentence_model()
-    except ImportError:
+    except (ImportError, PreconditionError):
         return None
 
 

@@ -180,6 +180,14 @@ def test_writing_over_the_input(labels_file: Path) -> None:
     assert labels_file.read_bytes() == before
 
 
+def test_usage_errors_are_one_line_too(tmp_path: Path) -> None:
+    one_line_error(
+        vad("query", "--batch", "abc", "-o", str(tmp_path / "q.h5")), "--batch", "vad query --help"
+    )
+    one_line_error(vad("bogus"), "bogus")
+    one_line_error(vad("train"), "Missing argument")
+
+
 def test_missing_file_and_bad_options(tmp_path: Path) -> None:
     one_line_error(vad("info", str(tmp_path / "nope.h5")), "no such file")
     one_line_error(vad("query", "--batch", "0", "-o", str(tmp_path / "q.h5")), "--batch")

@@ -88,7 +88,10 @@ def _check_output(output: str, inputs: Sequence[str], as_json: bool = False) -> 
 @app.command()
 def query(
     output: Output,
-    robot: Annotated[str, typer.Option(help="Robot name (vacuumbot, cassie, toy).")] = "vacuumbot",
+    robot: Annotated[
+        str | None,
+        typer.Option(help="Robot: vacuumbot, cassie, toy (default: the label/model files', else vacuumbot)."),
+    ] = None,
     model: Annotated[
         str | None, typer.Option(help="Model file from `vad train` (default: untrained).")
     ] = None,
@@ -129,6 +132,13 @@ def query(
         model_record = model_files[0].session.model
         if model_record is None:
             raise PreconditionError(f"{model}: holds no model (make one with `vad train`)")
+    known = {f.session.robot for f in [*label_files, *model_files]}
+    if robot is None:
+        if len(known) > 1:
+            from vadcli.errors import InvalidInputError
+
+            raise InvalidInputError(f"the input files are for different robots: {', '.join(sorted(known))}")
+        robot = known.pop() if known else "vacuumbot"
     options = QueryOptions(
         robot=robot,
         batch=batch,
@@ -621,18 +631,47 @@ def _errors() -> Iterator[None]:
         raise SystemExit(1) from None
 
 
-def main(argv: Sequence[str] | None = None) -> None:
-    import click
+def _click_exceptions() -> tuple[Any, ...]:
+    """Click's exception modules: typer >= 0.29 bundles its own copy of click, older ones use click."""
+    import importlib
 
+    modules = []
+    for name in ("typer._click.exceptions", "typer.exceptions", "click.exceptions"):
+        try:
+            modules.append(importlib.import_module(name))
+        except ImportError:
+            pass
+    return tuple(modules)
+
+
+def _classes(modules: tuple[Any, ...], name: str) -> tuple[type[BaseException], ...]:
+    return tuple(getattr(m, name) for m in modules if isinstance(getattr(m, name, None), type))
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    modules = _click_exceptions()
+    aborts = _classes(modules, "Abort")
+    usage = _classes(modules, "ClickException")
+    exits = _classes(modules, "Exit")
+    help_requests = _classes(modules, "NoArgsIsHelpError")
     with _errors():
         try:
-            code = app(args=list(argv) if argv is not None else None, standalone_mode=False)
-        except click.exceptions.Abort:
+            code = app(args=list(argv) if argv is not None else None, prog_name="vad", standalone_mode=False)
+        except aborts:
             raise KeyboardInterrupt from None
-        except click.exceptions.ClickException as error:
-            error.show()
-            raise SystemExit(error.exit_code) from None
-        except click.exceptions.Exit as error:
-            raise SystemExit(error.exit_code) from None
+        except help_requests as error:
+            error.show()  # type: ignore[attr-defined]
+            raise SystemExit(0) from None
+        except usage as error:
+            text = error.format_message()  # type: ignore[attr-defined]
+            message = text.splitlines()[0] if text else str(error)
+            hint = ""
+            ctx = getattr(error, "ctx", None)
+            if ctx is not None:
+                hint = f" (see '{ctx.command_path} --help')"
+            sys.stderr.write(f"error: {message}{hint}\n")
+            raise SystemExit(getattr(error, "exit_code", 2)) from None
+        except exits as error:
+            raise SystemExit(getattr(error, "exit_code", 0)) from None
         if isinstance(code, int) and code != 0:
             raise SystemExit(code)
