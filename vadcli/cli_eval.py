@@ -15,6 +15,8 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
+from vadcli import defaults
+
 if TYPE_CHECKING:
     from vadcli.console import RichReporter
     from vadcli.evaluation import EvaluationResult
@@ -63,9 +65,9 @@ def evaluate(
     reuse: Annotated[
         bool, typer.Option("--reuse", help="Ask the choice question of the Likert trajectories (M, not 2M).")
     ] = False,
-    alpha: Alpha = 100.0,
-    base_iterations: BaseIterations = 100,
-    style_iterations: StyleIterations = 300,
+    alpha: Alpha = defaults.ALPHA,
+    base_iterations: BaseIterations = defaults.BASE_ITERATIONS,
+    style_iterations: StyleIterations = defaults.STYLE_ITERATIONS,
     seed: Seed = 0,
     as_json: AsJson = False,
     quiet: Quiet = False,
@@ -183,10 +185,11 @@ def experiment(
     reuse: Annotated[
         bool, typer.Option("--reuse", help="Evaluation: choice question on the Likert trajectories.")
     ] = False,
-    alpha: Alpha = 100.0,
-    base_iterations: BaseIterations = 100,
-    style_iterations: StyleIterations = 300,
+    alpha: Alpha = defaults.ALPHA,
+    base_iterations: BaseIterations = defaults.BASE_ITERATIONS,
+    style_iterations: StyleIterations = defaults.STYLE_ITERATIONS,
     train_iterations: Annotated[int, typer.Option(help="Training iteration cap per network.")] = 3000,
+    robot: Annotated[str, typer.Option(help="Robot name (vacuumbot, cassie).")] = "vacuumbot",
     executor: Annotated[str, typer.Option(help="process | serial | ray")] = "process",
     workers: Annotated[int, typer.Option(help="Worker processes (0: every local core).")] = 0,
     address: Annotated[
@@ -223,6 +226,7 @@ def experiment(
         emotion_counts=_parse_list(emotions, "--emotions", int),
         seeds=tuple(range(seed, seed + seeds)),
         settings=RunSettings(
+            robot=robot,
             rounds=rounds,
             batch=batch,
             tasks=tasks,

@@ -33,6 +33,7 @@ import numpy as np
 
 from lexicon.emotions import EVALUATION_EMOTIONS, EVALUATION_PAIRS, evaluation_emotions
 from robots.base import Robot
+from vadcli import defaults
 from vadcli.console import NULL_REPORTER, Reporter
 from vadcli.errors import InvalidInputError, InvalidOptionError
 from vadcli.seeding import stream
@@ -166,9 +167,9 @@ def make_evaluator(name: str, robot: Robot) -> Evaluator:
 class EvaluationOptions:
     reuse: bool = False
     """Ask the choice question of the Likert trajectories instead of M new ones."""
-    alpha: float = 100.0
-    base_iterations: int = 100
-    style_iterations: int = 300
+    alpha: float = defaults.ALPHA
+    base_iterations: int = defaults.BASE_ITERATIONS
+    style_iterations: int = defaults.STYLE_ITERATIONS
 
 
 @dataclass(frozen=True)
