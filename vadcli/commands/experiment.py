@@ -72,6 +72,9 @@ class RunSettings:
     alpha: float = defaults.ALPHA
     base_iterations: int = defaults.BASE_ITERATIONS
     style_iterations: int = defaults.STYLE_ITERATIONS
+    restarts: int = defaults.RESTARTS
+    """Starts per trajectory. Recorded so that results of other optimiser settings are not mixed in
+    one file; the optimiser always uses ``vadcli.defaults.RESTARTS`` (``run_one`` refuses others)."""
     train_iterations: int = 3000
     robot: str = "vacuumbot"
     combine_batches: bool = True
@@ -317,6 +320,11 @@ def run_one(spec: RunSpec, report: Reporter = NULL_REPORTER) -> dict[str, Any]:
     from vadcli.queries import QueryTarget
 
     s = spec.settings
+    if s.restarts != defaults.RESTARTS:
+        raise InvalidOptionError(
+            f"this vad optimises every trajectory from {defaults.RESTARTS} starts; "
+            f"a run with {s.restarts} cannot be made (or resumed) with it"
+        )
     started = time.perf_counter()
     timings = {"optimisation_s": 0.0, "training_s": 0.0, "labelling_s": 0.0, "scoring_s": 0.0}
     plans: list[dict[str, Any]] = []
