@@ -192,3 +192,38 @@ def test_missing_file_and_bad_options(tmp_path: Path) -> None:
     one_line_error(vad("info", str(tmp_path / "nope.h5")), "no such file")
     one_line_error(vad("query", "--batch", "0", "-o", str(tmp_path / "q.h5")), "--batch")
     one_line_error(vad("query", "--seed", "-1", "-o", str(tmp_path / "q.h5")), "--seed")
+
+
+def test_human_evaluation_in_plain_mode_from_a_piped_script(tmp_path: Path) -> None:
+    import shutil
+
+    from vadcli.default_models import default_model_path
+
+    model = tmp_path / "model.h5"
+    shutil.copy(default_model_path("vacuumbot"), model)
+    answers = ("1\n" * 20).encode()
+    result = vad(
+        "evaluate",
+        "--model",
+        str(model),
+        "-N",
+        "2",
+        "-M",
+        "1",
+        "--evaluator",
+        "human",
+        "--plain",
+        "--style-iterations",
+        "30",
+        "--json",
+        "-o",
+        str(tmp_path / "he.h5"),
+        stdin=answers,
+    )
+    assert result.returncode == 0, result.stderr.decode()
+    import json
+
+    summary = json.loads(result.stdout)
+    # Always answering "1" (not at all B / first emotion): sadness scores 7, joy 1 -> quality 4.
+    assert summary["overall"]["quality"] == 4.0
+    assert (tmp_path / "he.h5.answers.jsonl").read_text().count("\n") == 4

@@ -59,9 +59,14 @@ def evaluate(
     output: Annotated[str, typer.Option("--output", "-o", help="Output session file ('-' for stdout).")],
     emotions: Annotated[int, typer.Option("--emotions", "-N", help="Evaluation emotions N (2, 4 or 6).")] = 6,
     tasks: Annotated[int, typer.Option("--tasks", "-M", help="Random tasks per emotion M.")] = 6,
-    evaluator: Annotated[str, typer.Option(help="Who answers: simulated (the robot's simulated human).")] = (
-        "simulated"
-    ),
+    evaluator: Annotated[
+        str, typer.Option(help="Who answers: simulated (the robot's simulated human) or human (you).")
+    ] = "simulated",
+    plain: Annotated[bool, typer.Option("--plain", help="Human evaluator: prompt line by line.")] = False,
+    answers: Annotated[
+        Path | None, typer.Option(help="Human evaluator: answers file (default: OUTPUT.answers.jsonl).")
+    ] = None,
+    labeller: Annotated[str | None, typer.Option(help="Human evaluator: your name.")] = None,
     reuse: Annotated[
         bool, typer.Option("--reuse", help="Ask the choice question of the Likert trajectories (M, not 2M).")
     ] = False,
@@ -99,7 +104,27 @@ def evaluate(
     record = loaded.session.model
     if record is None:
         raise PreconditionError(f"{model}: holds no model (make one with `vad train`)")
-    session, result = run_result(record, options, report=report)
+    if evaluator == "human":
+        from vadcli.labeller import HumanEvaluator
+        from vadcli.labeller.entry import default_labeller
+
+        if model == "-":
+            raise InvalidOptionError("--evaluator human needs --model as a file")
+        if answers is None:
+            if output == "-":
+                raise InvalidOptionError("--evaluator human with -o - needs --answers FILE")
+            answers = Path(output + ".answers.jsonl")
+        human = HumanEvaluator(
+            plain=True if plain else None,
+            answers_path=answers,
+            evaluator=f"human:{labeller or default_labeller()}",
+            seed=seed,
+        )
+        session, result = human.run(
+            lambda chosen: run_result(record, options, evaluator=chosen, report=human.reporter(report))
+        )
+    else:
+        session, result = run_result(record, options, report=report)
     history = list(session.history)
     history[-1] = {**history[-1], "argv": ["vad", *sys.argv[1:]], "parents": [loaded.parent_record()]}
     write_session(replace(session, history=tuple(history)), output, inputs=[model])

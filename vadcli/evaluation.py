@@ -149,13 +149,17 @@ class SimulatedEvaluator:
         return rank_emotions(self.perceive(trajectory), offered)
 
 
-EVALUATORS = ("simulated",)
+EVALUATORS = ("simulated", "human")
 
 
 def make_evaluator(name: str, robot: Robot) -> Evaluator:
     """An evaluator by its command-line name."""
     if name == "simulated":
         return SimulatedEvaluator(robot)
+    if name == "human":
+        from vadcli.labeller import HumanEvaluator
+
+        return HumanEvaluator(plain=True)  # type: ignore[return-value]
     raise InvalidOptionError(
         f"--evaluator must be one of {', '.join(EVALUATORS)}, got {name!r} "
         "(a person answering in the terminal comes with the interactive labeller)"
