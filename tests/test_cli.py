@@ -202,28 +202,12 @@ def test_human_evaluation_in_plain_mode_from_a_piped_script(tmp_path: Path) -> N
     model = tmp_path / "model.h5"
     shutil.copy(default_model_path("vacuumbot"), model)
     answers = ("1\n" * 20).encode()
-    result = vad(
-        "evaluate",
-        "--model",
-        str(model),
-        "-N",
-        "2",
-        "-M",
-        "1",
-        "--evaluator",
-        "human",
-        "--plain",
-        "--style-iterations",
-        "30",
-        "--json",
-        "-o",
-        str(tmp_path / "he.h5"),
-        stdin=answers,
-    )
+    args = ["--model", str(model), "-N", "2", "-M", "1", "--evaluator", "human", "--plain"]
+    result = vad("evaluate", *args, "--style-iterations", "30", "-o", str(tmp_path / "he.h5"), stdin=answers)
     assert result.returncode == 0, result.stderr.decode()
-    import json
-
-    summary = json.loads(result.stdout)
-    # Always answering "1" (not at all B / first emotion): sadness scores 7, joy 1 -> quality 4.
-    assert summary["overall"]["quality"] == 4.0
+    assert "Is this motion more JOY than SADNESS?" in result.stdout.decode()
+    evaluation = read_session(tmp_path / "he.h5").evaluation
+    assert evaluation is not None and evaluation["evaluator"].startswith("human:")
+    # Always answering "1" (clearly sadness / first emotion): sadness scores 7, joy 1 -> quality 4.
+    assert evaluation["overall"]["quality"] == 4.0
     assert (tmp_path / "he.h5.answers.jsonl").read_text().count("\n") == 4
