@@ -634,14 +634,19 @@ def _errors() -> Iterator[None]:
 def _click_exceptions() -> tuple[Any, ...]:
     """Click's exception modules: typer >= 0.29 bundles its own copy of click, older ones use click."""
     import importlib
+    import importlib.util
 
-    modules = []
-    for name in ("typer._click.exceptions", "typer.exceptions", "click.exceptions"):
-        try:
-            modules.append(importlib.import_module(name))
-        except ImportError:
-            pass
-    return tuple(modules)
+    names = ("typer._click.exceptions", "typer.exceptions", "click.exceptions")
+    return tuple(importlib.import_module(n) for n in names if _module_exists(n))
+
+
+def _module_exists(name: str) -> bool:
+    import importlib.util
+
+    try:
+        return importlib.util.find_spec(name) is not None
+    except ModuleNotFoundError:
+        return False
 
 
 def _classes(modules: tuple[Any, ...], name: str) -> tuple[type[BaseException], ...]:
