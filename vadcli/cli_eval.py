@@ -79,7 +79,7 @@ def evaluate(
 ) -> None:
     """Score a model: Quality, Top-1 and Top-2 on fresh random tasks, with chance levels."""
     from vadcli.commands.evaluate import EvaluateOptions, run_result
-    from vadcli.errors import InvalidOptionError, OutputError, PreconditionError
+    from vadcli.errors import InvalidOptionError, PreconditionError
     from vadcli.session.io import read_sessions, write_session
 
     options = EvaluateOptions(
@@ -92,13 +92,9 @@ def evaluate(
         base_iterations=base_iterations,
         style_iterations=style_iterations,
     )
-    if output == "-" and as_json:
-        raise InvalidOptionError("--json and -o - both want stdout; write the session to a file")
-    if output == "-" and sys.stdout.isatty():
-        raise InvalidOptionError("refusing to write binary HDF5 to a terminal; use -o FILE or pipe it")
-    same = model != "-" and output != "-" and Path(output).exists() and Path(model).exists()
-    if same and Path(model).resolve() == Path(output).resolve():
-        raise OutputError(f"{output}: refusing to overwrite an input file; choose another output path")
+    from vadcli.cli import _check_output  # the main CLI's output rules (stdout, terminals, inputs)
+
+    _check_output(output, [model], as_json)
     report = _reporter(quiet)
     loaded = read_sessions([model])[0]
     record = loaded.session.model
