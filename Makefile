@@ -37,7 +37,7 @@ format: $(STAMP)
 	$(BIN)/ruff check --fix vadcli robots lexicon tests benchmarks
 
 default-models: $(STAMP)
-	$(BIN)/python -m vadcli.default_models --robot vacuumbot
+	$(BIN)/python -m vadcli.default_models --robot vacuumbot --robot cassie
 
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks.run
