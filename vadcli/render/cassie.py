@@ -21,11 +21,10 @@ from __future__ import annotations
 import csv
 import math
 from dataclasses import dataclass
-from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
-from PIL import Image, ImageDraw, ImageFont
+from PIL import Image, ImageDraw
 
 from robots.cassie.model import (
     CONE_RADIUS,
@@ -34,6 +33,7 @@ from robots.cassie.model import (
     Cassie,
 )
 from vadcli.errors import InvalidInputError, OutputError
+from vadcli.render.common import font, stack_frames
 from vadcli.types import FloatArray, Trajectory
 
 DEFAULT_SIZE = (640, 256)
@@ -88,12 +88,7 @@ CSV_COLUMNS = (
 _CASSIE = Cassie()
 
 
-@lru_cache(maxsize=16)
-def _font(size: int) -> ImageFont.FreeTypeFont | ImageFont.ImageFont:
-    try:
-        return ImageFont.load_default(size=size)
-    except (TypeError, OSError):  # Pillow without FreeType
-        return ImageFont.load_default()
+_font = font
 
 
 def _check_size(size: tuple[int, int]) -> tuple[int, int]:
@@ -485,18 +480,9 @@ def write_strip(
     size = _check_size(size)
     times = np.linspace(0.0, trajectory.duration_s, count) if count > 1 else np.array([0.0])
     images = [_draw_scene(trajectory, float(t), None, size) for t in times]
-    width, height = size
-    gap = 4
-    header = max(18, round(height * 0.1)) if caption else 0
-    strip = Image.new("RGB", (width, header + count * height + (count - 1) * gap), (255, 255, 255))
-    if caption:
-        draw = ImageDraw.Draw(strip)
-        draw.rectangle((0, 0, width, header), fill=BACKGROUND_RGB)
-        draw.text(
-            (8, header / 2), caption, fill=BAND_RGB, font=_font(max(8, round(header * 0.55))), anchor="lm"
-        )
-    for index, image in enumerate(images):
-        strip.paste(image, (0, header + index * (height + gap)))
+    strip = stack_frames(
+        images, size, caption, header_fraction=0.1, header_rgb=BACKGROUND_RGB, text_rgb=BAND_RGB
+    )
     target = _output(path)
     strip.save(target, format="PNG")
     return target

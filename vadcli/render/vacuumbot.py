@@ -11,14 +11,14 @@ the inside of every shape keeps its exact colour (``DUST_RGB``, ``CART_RGB``).
 from __future__ import annotations
 
 import math
-from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
-from PIL import Image, ImageDraw, ImageFont
+from PIL import Image, ImageDraw
 
 from robots.vacuumbot.model import ARM_PIVOT_HEIGHT, CART_HEIGHT, CART_WIDTH, WORLD_WIDTH, tip_position
 from vadcli.errors import InvalidInputError
+from vadcli.render.common import font, stack_frames
 from vadcli.types import FloatArray, Trajectory
 
 DEFAULT_SIZE = (640, 200)
@@ -51,12 +51,7 @@ SLEEVE_LENGTH = 56.0
 DUST_RADIUS = 9.0
 
 
-@lru_cache(maxsize=16)
-def _font(size: int) -> ImageFont.FreeTypeFont | ImageFont.ImageFont:
-    try:
-        return ImageFont.load_default(size=size)
-    except (TypeError, OSError):  # Pillow without FreeType: the fixed bitmap font
-        return ImageFont.load_default()
+_font = font
 
 
 def _check_size(size: tuple[int, int]) -> tuple[int, int]:
@@ -273,18 +268,9 @@ def write_strip(
     size = _check_size(size)
     times = np.linspace(0.0, trajectory.duration_s, count) if count > 1 else np.array([0.0])
     images = [_draw_scene(trajectory, float(t), None, size) for t in times]
-    width, height = size
-    gap = 4
-    header = max(18, round(height * 0.14)) if caption else 0
-    strip = Image.new("RGB", (width, header + count * height + (count - 1) * gap), (255, 255, 255))
-    if caption:
-        draw = ImageDraw.Draw(strip)
-        draw.rectangle((0, 0, width, header), fill=BACKGROUND_RGB)
-        draw.text(
-            (8, header / 2), caption, fill=BAND_RGB, font=_font(max(8, round(header * 0.55))), anchor="lm"
-        )
-    for index, image in enumerate(images):
-        strip.paste(image, (0, header + index * (height + gap)))
+    strip = stack_frames(
+        images, size, caption, header_fraction=0.14, header_rgb=BACKGROUND_RGB, text_rgb=BAND_RGB
+    )
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
     strip.save(target, format="PNG")
