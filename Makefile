@@ -7,7 +7,7 @@ export PYTHONDONTWRITEBYTECODE := 1
 
 .PHONY: install demo test test-all lint format bench default-models clean
 
-$(STAMP): pyproject.toml requirements.lock
+$(STAMP): pyproject.toml setup.py requirements.lock robots/vacuumbot/_rollout.c
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q -r requirements.lock
@@ -28,8 +28,8 @@ test-all: $(STAMP)
 	$(BIN)/python -m pytest -q -m ""
 
 lint: $(STAMP)
-	$(BIN)/ruff check vadcli robots lexicon tests benchmarks
-	$(BIN)/ruff format --check vadcli robots lexicon tests benchmarks
+	$(BIN)/ruff check vadcli robots lexicon tests benchmarks setup.py
+	$(BIN)/ruff format --check vadcli robots lexicon tests benchmarks setup.py
 	$(BIN)/mypy
 
 format: $(STAMP)

@@ -60,17 +60,17 @@ def bench_vacuumbot(repeats: int, console: Console) -> None:
         table.add_column(column, justify="right")
     for name, chosen_model in (("untrained model", None), ("trained (80 labels)", model)):
         outcomes: list[tuple[int, int]] = []
-
-        def once(chosen_model: Any = chosen_model, outcomes: list[tuple[int, int]] = outcomes) -> Any:
-            options = query.QueryOptions(batch=20, strategy="uniform", seed=len(outcomes) + 11)
+        times = []
+        for run in range(repeats):
+            # Timed: the query command's work (optimising 20 trajectories), not the pymunk check after it.
+            options = query.QueryOptions(batch=20, strategy="uniform", seed=run + 11)
+            start = time.perf_counter()
             result = query.run([], options, model=chosen_model)
+            times.append(time.perf_counter() - start)
             trajectories = [t.trajectory for t in result.trajectories]
             planned = sum(1 for t in trajectories if t.solve is not None and t.solve.success)
             executed = sum(1 for t in trajectories if execute(t).reached_dust)
             outcomes.append((planned, executed))
-            return result
-
-        times, _ = timed(once, repeats)
         median = statistics.median(times)
         planned = sum(p for p, _ in outcomes)
         executed = sum(e for _, e in outcomes)
@@ -115,18 +115,32 @@ def bench_vacuumbot(repeats: int, console: Console) -> None:
     initial = torch.tensor(np.stack([robot.initial_state(t) for t in tasks]))
     controls = torch.rand(20, steps, 3, dtype=torch.float64) * 2 - 1
     dt = torch.full((20,), 0.2, dtype=torch.float64)
+    from robots.vacuumbot import native
+
     results = {}
-    for label, function in (
-        ("torch reference (VacuumBot.rollout)", robot.rollout),
-        ("numpy adjoint (fast_rollout)", lambda *a: fast_rollout(*a, robot.parameters)),
+    compiled = native.LIBRARY
+    for label, function, library in (
+        ("torch reference (VacuumBot.rollout)", robot.rollout, compiled),
+        ("numpy adjoint (fast_rollout, no kernel)", lambda *a: fast_rollout(*a, robot.parameters), None),
+        (
+            "compiled kernel (fast_rollout, _rollout.c)",
+            lambda *a: fast_rollout(*a, robot.parameters),
+            compiled,
+        ),
     ):
+        if function is not robot.rollout and library is None and label.startswith("compiled"):
+            continue
 
         def step(function: Any = function) -> None:
             u = controls.clone().requires_grad_(True)
             function(initial, u, dt, active).sum().backward()
 
-        step()
-        times, _ = timed(step, 30)
+        native.LIBRARY = library
+        try:
+            step()
+            times, _ = timed(step, 30)
+        finally:
+            native.LIBRARY = compiled
         results[label] = statistics.median(times)
     reference = results["torch reference (VacuumBot.rollout)"]
     for label, value in results.items():

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from robots import load_robot, robot_names
-from robots.vacuumbot import VacuumBot
+from robots.vacuumbot import VacuumBot, native
 from robots.vacuumbot.fast_rollout import Probe, fast_rollout
 from robots.vacuumbot.model import perceive_states, tip_position
 from vadcli.errors import InvalidInputError, UnknownRobotError
@@ -145,8 +145,28 @@ def random_batch(seed: int):
     return robot, initial, controls, dt, active, weights
 
 
+IMPLEMENTATIONS = ["numpy", "compiled"]
+
+
+def use(implementation: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Select fast_rollout's numpy path or the compiled kernel (which must have been built)."""
+    if implementation == "numpy":
+        monkeypatch.setattr(native, "LIBRARY", None)
+    else:
+        assert native.available(), "robots/vacuumbot/_rollout.c was not compiled (pip install -e .)"
+
+
+def test_the_compiled_rollout_kernel_was_built() -> None:
+    # `make install` compiles it; without it every optimisation silently runs 2-3x slower.
+    assert native.available(), "robots/vacuumbot/_rollout.c was not compiled (pip install -e .)"
+
+
+@pytest.mark.parametrize("implementation", IMPLEMENTATIONS)
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_fast_rollout_equals_the_torch_reference_in_values_and_gradients(seed: int) -> None:
+def test_fast_rollout_equals_the_torch_reference_in_values_and_gradients(
+    seed: int, implementation: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    use(implementation, monkeypatch)
     robot, initial, controls, dt, active, weights = random_batch(seed)
     results = []
     for fast in (False, True):
@@ -166,7 +186,11 @@ def test_fast_rollout_equals_the_torch_reference_in_values_and_gradients(seed: i
     torch.testing.assert_close(gd1, gd0, rtol=1e-9, atol=1e-7)
 
 
-def test_probe_gives_the_final_state_gradient_in_the_same_pass() -> None:
+@pytest.mark.parametrize("implementation", IMPLEMENTATIONS)
+def test_probe_gives_the_final_state_gradient_in_the_same_pass(
+    implementation: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    use(implementation, monkeypatch)
     robot, initial, controls, dt, active, _ = random_batch(5)
     cotangent = torch.randn(6, 6, dtype=torch.float64)
     probe = Probe()

@@ -93,6 +93,30 @@ def test_a_jump_shows_up_in_the_executed_height(task: Task) -> None:
     np.testing.assert_allclose(report.executed_states[:, 0], jump.states[:, 0], atol=1.0)
 
 
+def test_jumps_in_a_row_at_a_coarse_time_step_follow_the_plan() -> None:
+    # Take-offs straight after landings, dt 0.5 s: the landing leaves the wheels bouncing and the crouch
+    # still sinking, and the model's climb is speed-limited; the executed jumps must still match.
+    task = ROBOT.make_task(start_x=200, dust_x=700)
+    controls = np.zeros((12, 3))
+    controls[:, 0] = 0.15
+    controls[[0, 5, 10], 2] = 0.8
+    hops = plan(task, controls, dt=0.5)
+    heights = hops.states[:, 2]
+    assert heights.max() > 150.0 and heights.max() < STATE_HIGH[2]
+    assert (np.abs(hops.states[1:, 5]) >= 299.0).any()  # the model's climb limit was active
+    landings = [k for k in range(1, 12) if abs(heights[k]) < 1.0 and heights[k - 1] > 1.0]
+    assert len(landings) >= 2
+    report = execute(hops)
+    executed = report.executed_states[:, 2]
+    flying = heights > 1.0
+    np.testing.assert_allclose(executed[flying], heights[flying], atol=12.0)
+    # Each launch (the waypoint after a take-off, landing included) arrives at the planned height and speed.
+    for k in (1, 6, 11):
+        assert executed[k] == pytest.approx(heights[k], abs=2.0)
+        assert report.executed_states[k, 5] == pytest.approx(hops.states[k, 5], abs=2.0)
+    assert report.executed_states[:, 5].max() <= STATE_HIGH[5] + 1.0
+
+
 def test_a_crouch_sinks_the_cart_to_the_crouch_limit(task: Task) -> None:
     controls = ROBOT.initial_controls(task)
     controls[4, 2] = -0.5

@@ -1,10 +1,12 @@
-"""A fast VacuumBot rollout for optimisation: numpy forward pass with a hand-written adjoint.
+"""A fast VacuumBot rollout for optimisation: a forward pass with a hand-written adjoint.
 
 ``VacuumBot.rollout`` (torch) is the reference definition of the dynamics. Backpropagating through its
-Python loop of small torch ops costs about 15-20 ms per iteration for a batch; this module computes the
-same states (to float64 rounding) and the exact vector-Jacobian product with numpy in a fraction of
-that, wrapped as a ``torch.autograd.Function`` so the rest of the objective stays in torch. A test holds
-the two equal, values and gradients.
+Python loop of small torch ops costs about 15-20 ms per iteration for a batch. This module computes the
+same states and the exact vector-Jacobian product, wrapped as a ``torch.autograd.Function`` so the rest
+of the objective stays in torch, in one of two ways: ``_rollout.c`` (the same arithmetic compiled and
+loaded with ctypes, see ``native.py``; used whenever it was built) or numpy (the fallback). Tests hold
+both equal to the torch reference, values and gradients, and the optimiser's results are bitwise the
+same with either.
 
 The dynamics are piecewise smooth: which branch applies (airborne, landing, clipping, arm spring) is
 recorded in the forward pass and the adjoint follows the same branches.
@@ -18,6 +20,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from robots.vacuumbot import native
 from robots.vacuumbot.model import (
     CONTROL_SCALE,
     FLOOR_TOLERANCE,
@@ -176,7 +179,11 @@ class _Rollout(torch.autograd.Function):
         c = controls.detach().numpy()
         d = dt.detach().numpy()
         act = active.numpy()
-        states, tape = _forward(initial.detach().numpy(), c, d, act, parameters)
+        tape: dict[str, np.ndarray] | None
+        if native.available():
+            states, tape = native.forward(initial.detach().numpy(), c, d, act, parameters), None
+        else:
+            states, tape = _forward(initial.detach().numpy(), c, d, act, parameters)
         ctx.saved = (states, c, d, act, tape, parameters, probe)
         return torch.from_numpy(states)
 
@@ -184,6 +191,23 @@ class _Rollout(torch.autograd.Function):
     def backward(ctx: Any, grad_output: torch.Tensor) -> tuple[Any, ...]:  # type: ignore[override]
         states, c, d, act, tape, parameters, probe = ctx.saved
         grad = grad_output.numpy()
+        if tape is None:  # the compiled kernel: both cotangents in one pass
+            with_probe = probe is not None and probe.final_cotangent is not None
+            cotangents = np.zeros((2 if with_probe else 1, *grad.shape))
+            cotangents[0] = grad
+            if with_probe:
+                cotangents[1, :, -1] = probe.final_cotangent
+            stacked_controls, stacked_dt = native.backward(cotangents, states, c, d, act, parameters)
+            if with_probe:
+                probe.controls_gradient, probe.dt_gradient = stacked_controls[1], stacked_dt[1]
+            return (
+                None,
+                torch.from_numpy(stacked_controls[0]),
+                torch.from_numpy(stacked_dt[0]),
+                None,
+                None,
+                None,
+            )
         if probe is None or probe.final_cotangent is None:
             grad_controls, grad_dt = _backward(grad, states, c, d, act, tape, parameters)
         else:

@@ -29,8 +29,12 @@ and 10 rad/s, the falling speed to 300 px/s, as in the model. The thruster acts
 * through a whole planned interval in which the plan thrusts (the plan starts it on the floor or
   crouched) if the wheels stand on the floor at its start: like the model, which decides at the start
   of each interval whether the cart is on the floor and then holds the thrust, this is the push-off of
-  a jump. If the plan is airborne after that interval (a take-off) the planned thrust is applied open
-  loop: the plan's launch speed is reachable, its height at the end of that interval is not;
+  a jump ("stand" means within 3 px: a landing leaves the wheels bouncing a px or two for a moment).
+  If the plan is airborne after that interval (a take-off) the thrust is steered, every sub-step, to
+  arrive at the plan's height and climb speed at the interval's end (the least-effort linear
+  acceleration profile to that pair; re-solving it absorbs a landing's bounce or a crouch still
+  sinking), since from then on the flight is ballistic in the model and the world alike. The climb
+  speed is limited to 300 px/s as in the model;
 * never otherwise.
 
 Controller (every sub-step): the planned waypoints are joined by a C1 cubic Hermite reference per
@@ -39,7 +43,7 @@ height reference is monotone between waypoints so it does not dip below the floo
 command is the reference acceleration (feedforward) plus a critically damped PD term, minus the passive
 terms (arm spring), saturated at the actuator limits. The PD's position part is capped by a braking
 curve using the actuator headroom the reference leaves over the next ``LOOKAHEAD_S``, so a lag caused
-by saturation is recovered without overshoot. The planned controls are used only for take-offs.
+by saturation is recovered without overshoot. The planned controls themselves are not used.
 Friction is horizontal viscous damping ``-friction * v`` (1/s, the model's friction parameter), which the
 controller does not know about.
 
@@ -78,6 +82,9 @@ from vadcli.types import FloatArray, Trajectory
 GRAVITY = VacuumBotParameters().gravity
 ARM_SPRING = VacuumBotParameters().arm_spring
 CROUCH_DEPTH = -float(STATE_LOW[2])
+PUSH_OFF_TOLERANCE = 3.0
+"""Wheels this close to the floor (px) at the start of a planned thrust count as standing: a landing
+leaves them bouncing about 1-2 px above it (the crouch groove's end stop) for a moment."""
 """How far (px) the chassis can sink below the wheels' floor contact (9.25)."""
 WHEEL_RADIUS = 14.0
 WHEEL_OFFSET = 55.0
@@ -205,6 +212,14 @@ def _track(
     return ref_accel + 2.0 * omega * (desired_speed - speed)
 
 
+def _launch(height_to_go: float, target_speed: float, speed: float, time_to_go: float) -> float:
+    """Acceleration now of the least-effort linear acceleration profile that reaches the height and speed
+    targets in ``time_to_go`` (re-solved every sub-step, so bounces and saturation are corrected)."""
+    tau = max(time_to_go, 1e-6)
+    gap = height_to_go - speed * tau
+    return 6.0 * gap / tau**2 - 2.0 * (target_speed - speed) / tau
+
+
 def _headroom(spare: FloatArray, window: int) -> list[float]:
     """Smallest non-negative spare actuator acceleration over each sub-step's next ``window`` sub-steps."""
     padded = np.concatenate([np.maximum(spare, 0.0), np.full(window - 1, max(float(spare[-1]), 0.0))])
@@ -326,12 +341,13 @@ def execute(
         # A push-off: the plan thrusts through this interval (it starts on the floor or crouched) and
         # the world's wheels stand on the floor at its start.
         planned_thrust = abs(plan_y[k]) <= FLOOR_TOLERANCE or plan_y[k] < 0.0
-        push_off = planned_thrust and carriage.position.y <= FLOOR_TOLERANCE
-        # A take-off (the plan leaves the floor in this interval) applies the planned thrust as it is: the
-        # height the plan reaches with it is not reachable continuously, the launch speed is.
+        push_off = planned_thrust and carriage.position.y <= PUSH_OFF_TOLERANCE
+        # A take-off: the plan leaves the floor in this interval.
         take_off = push_off and plan_y[k + 1] > FLOOR_TOLERANCE
-        planned_ay = float(trajectory.controls[k, 2]) * thrust_max
-        for _ in range(n):
+        # A take-off steers the thrust to arrive at the plan's height and climb speed at the interval's end
+        # (after it the flight is ballistic, so that pair decides the whole jump).
+        launch_y, launch_vy = float(plan[k + 1, 2]), float(plan[k + 1, 5])
+        for substep in range(n):
             px, py = chassis.position
             vx, vy = chassis.velocity
             y = py - half_h
@@ -341,10 +357,12 @@ def execute(
             fx = TOTAL_MASS * (ax - friction * vx)
             # Vertical thruster, only with the wheels on the floor (or through a push-off interval).
             if take_off:
-                ay = _clip(planned_ay, thrust_max)
+                ay = _clip(_launch(launch_y - y, launch_vy, vy, (n - substep) * h), thrust_max)
+                ay = min(ay, (fall_max - vy) / h) if ay > 0.0 else ay  # the model's 300 px/s climb limit
                 fy = TOTAL_MASS * (ay + GRAVITY)
             elif push_off or carriage.position.y <= FLOOR_TOLERANCE:
                 ay = _clip(_track(ry[i] - y, rvy[i], vy, ray[i], omega, hy[i]), thrust_max)
+                ay = min(ay, (fall_max - vy) / h) if ay > 0.0 else ay
                 fy = TOTAL_MASS * (ay + GRAVITY)
             else:
                 fy = 0.0
