@@ -157,6 +157,9 @@ class TrainOptions:
     dropout: float = 0.1
     """Dropout before the head (the encoder's own dropout stays on in the adapted layers)."""
     grad_clip: float = 1.0
+    correlation_weight: float = 0.0
+    """Adds ``weight * mean over V, A, D of (1 - Pearson r within the batch)`` to the MSE loss (0: MSE
+    only). MSE alone shrinks the weakly predictable dimensions towards the mean; the metric is r."""
     seed: int = 0
     threads: int | None = 1
     """torch threads during training (None: torch's default). One thread is reproducible across runs
@@ -192,6 +195,8 @@ class TrainOptions:
             )
         if not 8 <= self.max_tokens <= 512:
             raise InvalidOptionError(f"max tokens must be in 8..512, got {self.max_tokens}")
+        if not (math.isfinite(self.correlation_weight) and self.correlation_weight >= 0):
+            raise InvalidOptionError(f"correlation weight must be >= 0, got {self.correlation_weight}")
         if not 0 <= self.dropout < 1 or not 0 <= self.warmup_fraction < 1:
             raise InvalidOptionError("dropout and warm-up fraction must lie in [0, 1)")
 
@@ -521,6 +526,8 @@ def train_sentence_model(
                     break
                 prediction = adapted.forward(cache, chunk)
                 loss = torch.nn.functional.mse_loss(prediction, targets[chunk])
+                if options.correlation_weight > 0 and len(chunk) > 2:
+                    loss = loss + options.correlation_weight * _correlation_loss(prediction, targets[chunk])
                 optimiser.zero_grad(set_to_none=True)
                 loss.backward()
                 trainable = [*adapted.factors.values(), *adapted.head.parameters()]
@@ -617,6 +624,14 @@ def train_sentence_model(
     _write_meta(out_path, meta)
     report(TrainProgress("done", metrics=metrics, message=f"wrote {out_path}"))
     return meta
+
+
+def _correlation_loss(prediction: Any, target: Any) -> Any:
+    """Mean over dimensions of 1 - Pearson r between prediction and target columns of one batch."""
+    p = prediction - prediction.mean(0)
+    t = target - target.mean(0)
+    r = (p * t).sum(0) / ((p.square().sum(0) * t.square().sum(0)).sqrt() + 1e-8)
+    return (1.0 - r).mean()
 
 
 def _bucketed_batches(

@@ -37,6 +37,15 @@ def one_line_error(result: subprocess.CompletedProcess[bytes], *fragments: str) 
     return lines[0]
 
 
+def test_version_names_the_tool_and_the_session_format() -> None:
+    from vadcli import __version__
+    from vadcli.session.schema import FORMAT_MINOR, FORMAT_VERSION
+
+    result = vad("--version")
+    assert result.returncode == 0
+    assert result.stdout.decode().strip() == f"vad {__version__} (session format {FORMAT_VERSION}.{FORMAT_MINOR})"
+
+
 def test_help_is_instant_and_lists_the_commands() -> None:
     start = time.perf_counter()
     result = vad("--help")

@@ -121,3 +121,19 @@ def test_evaluate_command_on_emobank_test() -> None:
     assert result.exit_code == 0, result.output
     metrics = json.loads(result.output)
     assert metrics["pearson_r"]["V"] >= 0.72
+
+
+def test_correlation_loss_is_one_minus_the_batch_pearson_r() -> None:
+    import torch
+
+    from lexicon.sentence_train import TrainOptions, _correlation_loss
+
+    rng = np.random.default_rng(3)
+    target = torch.tensor(rng.normal(size=(32, 3)))
+    assert float(_correlation_loss(2.0 * target + 1.0, target)) == pytest.approx(0.0, abs=1e-9)
+    assert float(_correlation_loss(-target, target)) == pytest.approx(2.0, abs=1e-9)
+    noisy = target + torch.tensor(rng.normal(size=(32, 3)))
+    expected = np.mean([1.0 - np.corrcoef(noisy[:, d], target[:, d])[0, 1] for d in range(3)])
+    assert float(_correlation_loss(noisy, target)) == pytest.approx(expected, rel=1e-6)
+    with pytest.raises(Exception, match="correlation weight"):
+        TrainOptions(correlation_weight=-1.0).validate()

@@ -32,6 +32,24 @@ app = typer.Typer(
     rich_markup_mode=None,
 )
 
+
+def _print_version(value: bool) -> None:
+    if value:
+        from vadcli import __version__
+        from vadcli.session.schema import FORMAT_MINOR, FORMAT_VERSION
+
+        typer.echo(f"vad {__version__} (session format {FORMAT_VERSION}.{FORMAT_MINOR})")
+        raise typer.Exit(0)
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(
+        False, "--version", is_eager=True, callback=_print_version, help="Print the version and exit."
+    ),
+) -> None:
+    """Teach robots expressive functional motion in Valence-Arousal-Dominance space."""
+
 Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="No human output on stderr.")]
 AsJson = Annotated[bool, typer.Option("--json", help="Print a JSON result on stdout.")]
 Output = Annotated[str, typer.Option("--output", "-o", help="Output session file ('-' for stdout).")]

@@ -63,6 +63,9 @@ def train(
     rank: int = typer.Option(8, "--rank", min=0, help="LoRA rank (0: train the head only)."),
     layers: str = typer.Option("0,1,2,3,4,5", "--layers", help="Encoder layers that get LoRA adapters."),
     pooling: str = typer.Option("mean", "--pooling", help="mean or cls."),
+    correlation_weight: float = typer.Option(
+        0.0, "--correlation-weight", min=0.0, help="Weight of the batch (1 - Pearson r) term added to MSE."
+    ),
     seed: int = typer.Option(0, "--seed"),
     threads: int = typer.Option(
         1, "--threads", min=1, help="torch threads (1: reproducible, fastest when busy)."
@@ -95,6 +98,7 @@ def train(
             lora_rank=rank,
             lora_layers=_layers(layers),
             pooling=pooling,
+            correlation_weight=correlation_weight,
             seed=seed,
             threads=threads,
         )
