@@ -160,9 +160,7 @@ def print_tables(results: dict[str, Any], repeats: int) -> None:
     row("`vad --version`, cold (interpreter + CLI imports)", "cli_start_s", "s", "")
     console.print(table)
     sizes = results["artefact_bytes"] | results["default_model_bytes"]
-    console.print(
-        "shipped artefacts: " + ", ".join(f"{name} {size:,} bytes" for name, size in sizes.items())
-    )
+    console.print("shipped artefacts: " + ", ".join(f"{name} {size:,} bytes" for name, size in sizes.items()))
 
 
 def main(argv: list[str] | None = None) -> None:

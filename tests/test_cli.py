@@ -43,7 +43,8 @@ def test_version_names_the_tool_and_the_session_format() -> None:
 
     result = vad("--version")
     assert result.returncode == 0
-    assert result.stdout.decode().strip() == f"vad {__version__} (session format {FORMAT_VERSION}.{FORMAT_MINOR})"
+    expected = f"vad {__version__} (session format {FORMAT_VERSION}.{FORMAT_MINOR})"
+    assert result.stdout.decode().strip() == expected
 
 
 def test_help_is_instant_and_lists_the_commands() -> None:

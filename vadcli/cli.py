@@ -50,6 +50,7 @@ def _root(
 ) -> None:
     """Teach robots expressive functional motion in Valence-Arousal-Dominance space."""
 
+
 Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="No human output on stderr.")]
 AsJson = Annotated[bool, typer.Option("--json", help="Print a JSON result on stdout.")]
 Output = Annotated[str, typer.Option("--output", "-o", help="Output session file ('-' for stdout).")]
