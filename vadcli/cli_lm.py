@@ -63,6 +63,9 @@ def train(
     rank: int = typer.Option(8, "--rank", min=0, help="LoRA rank (0: train the head only)."),
     layers: str = typer.Option("0,1,2,3,4,5", "--layers", help="Encoder layers that get LoRA adapters."),
     pooling: str = typer.Option("mean", "--pooling", help="mean or cls."),
+    pool_layers: str = typer.Option(
+        "6", "--pool-layers", help="Hidden states pooled and concatenated (0..6; 6 = last layer)."
+    ),
     correlation_weight: float = typer.Option(
         0.0, "--correlation-weight", min=0.0, help="Weight of the batch (1 - Pearson r) term added to MSE."
     ),
@@ -98,6 +101,7 @@ def train(
             lora_rank=rank,
             lora_layers=_layers(layers),
             pooling=pooling,
+            pool_layers=_layers(pool_layers),
             correlation_weight=correlation_weight,
             seed=seed,
             threads=threads,
