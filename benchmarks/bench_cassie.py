@@ -152,7 +152,7 @@ def print_table(rows: list[dict[str, Any]], title: str) -> None:
         if row["case"] == "outcomes":
             continue
         table.add_row(*(_format(row.get(column, "")) for column in columns))
-    console = Console()
+    console = Console(width=150)
     console.print(table)
     outcome = next(row for row in rows if row["case"] == "outcomes")
     console.print(
