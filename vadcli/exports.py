@@ -52,7 +52,10 @@ def write_waypoints_csv(
             writer.writerow(["time_s", *state_names, *control_names])
             times = trajectory.times
             for k in range(trajectory.steps + 1):
-                controls = list(trajectory.controls[k]) if k < trajectory.steps else [""] * len(control_names)
+                if k < trajectory.steps:
+                    controls = [f"{v:.6f}" for v in trajectory.controls[k]]
+                else:
+                    controls = [""] * len(control_names)
                 writer.writerow([f"{times[k]:.6f}", *(f"{v:.6f}" for v in trajectory.states[k]), *controls])
     except OSError as error:
         raise OutputError(f"{path}: cannot write ({error.strerror or error})") from None
