@@ -28,7 +28,14 @@ from vadcli.labeller.terminal_render import (
     picture_description,
     preferred_rows,
 )
-from vadcli.labeller.widgets import AnimationView, HelpScreen, VadSlider, call_in_app, playback_text
+from vadcli.labeller.widgets import (
+    AnimationView,
+    HelpScreen,
+    VadSlider,
+    call_in_app,
+    playback_bindings,
+    playback_text,
+)
 from vadcli.session.model import StoredTrajectory
 from vadcli.types import VAD
 
@@ -82,15 +89,7 @@ class LabellerApp(App[None]):
         Binding("n", "next_unlabelled", "next unlabelled", show=False),
         Binding("slash", "focus_words", "words"),
         Binding("escape", "focus_sliders", "sliders", show=False),
-        Binding("space", "toggle_play", "pause", show=False),
-        Binding("r", "replay", "replay", show=False),
-        Binding("plus,equals_sign", "speed(1)", "faster", show=False),
-        Binding("minus", "speed(-1)", "slower", show=False),
-        Binding("comma", "step(-1)", "frame back", show=False),
-        Binding("full_stop", "step(1)", "frame forward", show=False),
-        Binding("question_mark", "help", "help"),
-        Binding("q", "quit", "quit"),
-        Binding("ctrl+c", "quit", "quit", show=False, priority=True),
+        *playback_bindings(show_replay=False),
     ]
 
     def __init__(

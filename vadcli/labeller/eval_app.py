@@ -30,7 +30,7 @@ from vadcli.labeller.human_eval import (
     likert_answer,
 )
 from vadcli.labeller.terminal_render import DEFAULT_FPS, AnimationPreparer, TerminalAnimation, preferred_rows
-from vadcli.labeller.widgets import AnimationView, HelpScreen, call_in_app, playback_text
+from vadcli.labeller.widgets import AnimationView, HelpScreen, call_in_app, playback_bindings, playback_text
 
 EVAL_HELP = """[b]vad evaluate — human[/b]
 
@@ -57,15 +57,7 @@ class EvaluationApp(App[None]):
         Binding("enter", "confirm", "confirm"),
         Binding("backspace", "clear", "clear"),
         *[Binding(str(n), f"pick({n})", str(n), show=False) for n in range(1, 10)],
-        Binding("space", "toggle_play", "pause", show=False),
-        Binding("r", "replay", "replay"),
-        Binding("plus,equals_sign", "speed(1)", "faster", show=False),
-        Binding("minus", "speed(-1)", "slower", show=False),
-        Binding("comma", "step(-1)", "frame back", show=False),
-        Binding("full_stop", "step(1)", "frame forward", show=False),
-        Binding("question_mark", "help", "help"),
-        Binding("q", "quit", "quit"),
-        Binding("ctrl+c", "quit", "quit", show=False, priority=True),
+        *playback_bindings(show_replay=True),
     ]
 
     def __init__(

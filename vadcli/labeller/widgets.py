@@ -304,3 +304,18 @@ def playback_text(view: AnimationView, width: int) -> Text:
     text.append(f"  ×{view.speed:g}", style="bold")
     text.append("   space pause · r replay · +/- speed · ,/. step", style="dim")
     return text
+
+
+def playback_bindings(*, show_replay: bool) -> list[BindingType]:
+    """The keys both full-screen apps share, after their own: playback control, help and quit."""
+    return [
+        Binding("space", "toggle_play", "pause", show=False),
+        Binding("r", "replay", "replay", show=show_replay),
+        Binding("plus,equals_sign", "speed(1)", "faster", show=False),
+        Binding("minus", "speed(-1)", "slower", show=False),
+        Binding("comma", "step(-1)", "frame back", show=False),
+        Binding("full_stop", "step(1)", "frame forward", show=False),
+        Binding("question_mark", "help", "help"),
+        Binding("q", "quit", "quit"),
+        Binding("ctrl+c", "quit", "quit", show=False, priority=True),
+    ]

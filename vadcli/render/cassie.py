@@ -33,7 +33,7 @@ from robots.cassie.model import (
     Cassie,
 )
 from vadcli.errors import InvalidInputError, OutputError
-from vadcli.render.common import font, stack_frames
+from vadcli.render.common import check_size, font, stack_frames, state_at
 from vadcli.types import FloatArray, Trajectory
 
 DEFAULT_SIZE = (640, 256)
@@ -89,20 +89,7 @@ _CASSIE = Cassie()
 
 
 _font = font
-
-
-def _check_size(size: tuple[int, int]) -> tuple[int, int]:
-    width, height = int(size[0]), int(size[1])
-    if width < 64 or height < 48:
-        raise InvalidInputError(f"frame size must be at least 64 x 48 px, got {width} x {height}")
-    return width, height
-
-
-def state_at(trajectory: Trajectory, time_s: float) -> FloatArray:
-    """The state (12,) at ``time_s``, linearly interpolated between waypoints (clamped to the plan)."""
-    times = trajectory.times
-    t = float(np.clip(time_s, 0.0, times[-1]))
-    return np.array([np.interp(t, times, trajectory.states[:, j]) for j in range(trajectory.states.shape[1])])
+_check_size = check_size
 
 
 # -------------------------------------------------------------------------------- kinematics

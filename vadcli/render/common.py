@@ -1,13 +1,33 @@
-"""Pieces every robot's renderer shares: the font and the captioned PNG strip of frames."""
+"""Pieces every robot's renderer shares: the font, frame-size checks, the state at a time, and the
+captioned PNG strip of frames."""
 
 from __future__ import annotations
 
 from functools import lru_cache
 
+import numpy as np
 from PIL import Image, ImageDraw, ImageFont
+
+from vadcli.errors import InvalidInputError
+from vadcli.types import FloatArray, Trajectory
 
 STRIP_GAP = 4
 """Pixels between the frames of a strip."""
+
+
+def check_size(size: tuple[int, int]) -> tuple[int, int]:
+    """(width, height) as ints; a one-line error below 64 x 48 px."""
+    width, height = int(size[0]), int(size[1])
+    if width < 64 or height < 48:
+        raise InvalidInputError(f"frame size must be at least 64 x 48 px, got {width} x {height}")
+    return width, height
+
+
+def state_at(trajectory: Trajectory, time_s: float) -> FloatArray:
+    """The state at ``time_s``, linearly interpolated between waypoints (clamped to the plan)."""
+    times = trajectory.times
+    t = float(np.clip(time_s, 0.0, times[-1]))
+    return np.array([np.interp(t, times, trajectory.states[:, j]) for j in range(trajectory.states.shape[1])])
 
 
 @lru_cache(maxsize=16)
