@@ -36,7 +36,9 @@ def p90(values: list[float]) -> float:
     return float(np.percentile(values, 90))
 
 
-def bench_vacuumbot(repeats: int, console: Console) -> None:
+def bench_vacuumbot(repeats: int, console: Console, pymunk_batches: int = 0) -> None:
+    """``pymunk_batches`` > repeats checks that many batches (seeds 11, 12, ...) in pymunk; the batches
+    beyond ``repeats`` are not timed."""
     from robots.vacuumbot import VacuumBot
     from tests.helpers import teach
     from vadcli.commands import query, train
@@ -61,12 +63,13 @@ def bench_vacuumbot(repeats: int, console: Console) -> None:
     for name, chosen_model in (("untrained model", None), ("trained (80 labels)", model)):
         outcomes: list[tuple[int, int]] = []
         times = []
-        for run in range(repeats):
+        for run in range(max(repeats, pymunk_batches)):
             # Timed: the query command's work (optimising 20 trajectories), not the pymunk check after it.
             options = query.QueryOptions(batch=20, strategy="uniform", seed=run + 11)
             start = time.perf_counter()
             result = query.run([], options, model=chosen_model)
-            times.append(time.perf_counter() - start)
+            if run < repeats:
+                times.append(time.perf_counter() - start)
             trajectories = [t.trajectory for t in result.trajectories]
             planned = sum(1 for t in trajectories if t.solve is not None and t.solve.success)
             executed = sum(1 for t in trajectories if execute(t).reached_dust)
@@ -166,6 +169,12 @@ def bench_optional(console: Console, module_name: str, repeats: int) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument(
+        "--pymunk-batches",
+        type=int,
+        default=0,
+        help="VacuumBot: batches checked in pymunk (more than --repeats)",
+    )
     parser.add_argument("--only", choices=("vacuumbot", "cassie", "language"), default=None)
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -174,7 +183,7 @@ def main() -> None:
         f"machine: {platform.machine()}, {platform.processor() or 'cpu'}, torch {torch.__version__}, 1 thread"
     )
     if args.only in (None, "vacuumbot"):
-        bench_vacuumbot(args.repeats, console)
+        bench_vacuumbot(args.repeats, console, args.pymunk_batches)
     if args.only in (None, "cassie"):
         bench_optional(console, "benchmarks.bench_cassie", args.repeats)
     if args.only in (None, "language"):
