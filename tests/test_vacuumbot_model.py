@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import os
+import shutil
 
 import numpy as np
 import pytest
@@ -148,17 +150,32 @@ def random_batch(seed: int):
 IMPLEMENTATIONS = ["numpy", "compiled"]
 
 
+HAVE_COMPILER = any(shutil.which(cc) for cc in ("cc", "gcc", "clang"))
+
+
+def require_kernel() -> None:
+    """The compiled kernel must be there wherever a C compiler is (``make install`` builds it)."""
+    if native.available():
+        return
+    if os.environ.get("VAD_NATIVE_ROLLOUT") == "0":
+        pytest.skip("VAD_NATIVE_ROLLOUT=0 turns the compiled kernel off")
+    if not HAVE_COMPILER:
+        pytest.skip("no C compiler on this machine: the optimiser runs on the numpy fallback")
+    pytest.fail("_rollout.c was not compiled although a C compiler exists (run pip install -e .)")
+
+
 def use(implementation: str, monkeypatch: pytest.MonkeyPatch) -> None:
-    """Select fast_rollout's numpy path or the compiled kernel (which must have been built)."""
+    """Select fast_rollout's numpy path or the compiled kernel."""
     if implementation == "numpy":
         monkeypatch.setattr(native, "LIBRARY", None)
     else:
-        assert native.available(), "robots/vacuumbot/_rollout.c was not compiled (pip install -e .)"
+        require_kernel()
 
 
 def test_the_compiled_rollout_kernel_was_built() -> None:
     # `make install` compiles it; without it every optimisation silently runs 2-3x slower.
-    assert native.available(), "robots/vacuumbot/_rollout.c was not compiled (pip install -e .)"
+    require_kernel()
+    assert native.LIBRARY is not None and native._find_library() is not None
 
 
 @pytest.mark.parametrize("implementation", IMPLEMENTATIONS)
