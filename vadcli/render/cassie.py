@@ -33,7 +33,15 @@ from robots.cassie.model import (
     Cassie,
 )
 from vadcli.errors import InvalidInputError, OutputError
-from vadcli.render.common import check_size, font, stack_frames, state_at
+from vadcli.render.common import (
+    check_size,
+    font,
+    output_path,
+    save_gif,
+    stack_frames,
+    state_at,
+    strip_times,
+)
 from vadcli.types import FloatArray, Trajectory
 
 DEFAULT_SIZE = (640, 256)
@@ -420,13 +428,7 @@ def frames(
     return [_draw_scene(trajectory, float(t), caption, size) for t in frame_times(trajectory, fps)]
 
 
-def _output(path: str | Path) -> Path:
-    target = Path(path)
-    try:
-        target.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as error:
-        raise OutputError(f"{target}: cannot create its folder ({error.strerror or error})") from None
-    return target
+_output = output_path
 
 
 def write_gif(
@@ -439,17 +441,7 @@ def write_gif(
     hold_s: float = 1.0,
 ) -> Path:
     """An animated, looping GIF in real time; the last frame is held ``hold_s`` seconds."""
-    images = frames(trajectory, fps, size, caption=caption)
-    frame_ms = max(10, round(1000.0 / fps))
-    durations = [frame_ms] * len(images)
-    durations[-1] = max(frame_ms, round(1000.0 * hold_s))
-    target = _output(path)
-    palette = images[len(images) // 2].quantize(colors=255, method=Image.Quantize.MEDIANCUT)
-    indexed = [image.quantize(palette=palette, dither=Image.Dither.NONE) for image in images]
-    indexed[0].save(
-        target, save_all=True, append_images=indexed[1:], duration=durations, loop=0, optimize=False
-    )
-    return target
+    return save_gif(frames(trajectory, fps, size, caption=caption), path, fps=fps, hold_s=hold_s)
 
 
 def write_strip(
@@ -461,11 +453,8 @@ def write_strip(
     size: tuple[int, int] = DEFAULT_SIZE,
 ) -> Path:
     """A PNG of ``frames`` frames evenly spaced in time, stacked top to bottom, under a caption."""
-    count = int(frames)
-    if count < 1:
-        raise InvalidInputError(f"a strip needs at least 1 frame, got {frames}")
+    times = strip_times(trajectory.duration_s, frames)
     size = _check_size(size)
-    times = np.linspace(0.0, trajectory.duration_s, count) if count > 1 else np.array([0.0])
     images = [_draw_scene(trajectory, float(t), None, size) for t in times]
     strip = stack_frames(
         images, size, caption, header_fraction=0.1, header_rgb=BACKGROUND_RGB, text_rgb=BAND_RGB

@@ -4,11 +4,12 @@ captioned PNG strip of frames."""
 from __future__ import annotations
 
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
-from vadcli.errors import InvalidInputError
+from vadcli.errors import InvalidInputError, OutputError
 from vadcli.types import FloatArray, Trajectory
 
 STRIP_GAP = 4
@@ -61,3 +62,48 @@ def stack_frames(
     for index, image in enumerate(images):
         strip.paste(image, (0, header + index * (height + STRIP_GAP)))
     return strip
+
+
+def output_path(path: str | Path) -> Path:
+    """``path`` with its folder created; a one-line error when that is impossible."""
+    target = Path(path)
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise OutputError(f"{target}: cannot create its folder ({error.strerror or error})") from None
+    return target
+
+
+def strip_times(duration_s: float, frames: int) -> FloatArray:
+    """``frames`` times evenly spaced over the motion, first and last included."""
+    count = int(frames)
+    if count < 1:
+        raise InvalidInputError(f"a strip needs at least 1 frame, got {frames}")
+    return np.linspace(0.0, duration_s, count) if count > 1 else np.array([0.0])
+
+
+def shared_palette(images: list[Image.Image], samples: int = 8) -> Image.Image:
+    """One adaptive palette for all frames (built from up to ``samples`` of them): colours do not flicker."""
+    picks = sorted({round(i) for i in np.linspace(0, len(images) - 1, min(samples, len(images)))})
+    width, height = images[0].size
+    montage = Image.new("RGB", (width, height * len(picks)))
+    for row, index in enumerate(picks):
+        montage.paste(images[index], (0, row * height))
+    return montage.quantize(colors=255, method=Image.Quantize.MEDIANCUT)
+
+
+def save_gif(images: list[Image.Image], path: str | Path, *, fps: float, hold_s: float) -> Path:
+    """A looping GIF of ``images`` at ``fps`` with one shared palette; the last frame held ``hold_s`` s."""
+    frame_ms = max(10, round(1000.0 / fps))
+    durations = [frame_ms] * len(images)
+    durations[-1] = max(frame_ms, round(1000.0 * hold_s))
+    target = output_path(path)
+    palette = shared_palette(images)
+    indexed = [image.quantize(palette=palette, dither=Image.Dither.NONE) for image in images]
+    try:
+        indexed[0].save(
+            target, save_all=True, append_images=indexed[1:], duration=durations, loop=0, optimize=False
+        )
+    except OSError as error:
+        raise OutputError(f"{target}: cannot write ({error.strerror or error})") from None
+    return target

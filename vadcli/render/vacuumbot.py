@@ -18,7 +18,15 @@ from PIL import Image, ImageDraw
 
 from robots.vacuumbot.model import ARM_PIVOT_HEIGHT, CART_HEIGHT, CART_WIDTH, WORLD_WIDTH, tip_position
 from vadcli.errors import InvalidInputError
-from vadcli.render.common import check_size, font, stack_frames, state_at
+from vadcli.render.common import (
+    check_size,
+    font,
+    output_path,
+    save_gif,
+    stack_frames,
+    state_at,
+    strip_times,
+)
 from vadcli.types import FloatArray, Trajectory
 
 DEFAULT_SIZE = (640, 200)
@@ -205,16 +213,6 @@ def frames(
     return [_draw_scene(trajectory, float(t), caption, size) for t in frame_times(trajectory, fps)]
 
 
-def _shared_palette(images: list[Image.Image], samples: int = 8) -> Image.Image:
-    """One adaptive palette for all frames (built from up to ``samples`` of them): colours do not flicker."""
-    picks = sorted({round(i) for i in np.linspace(0, len(images) - 1, min(samples, len(images)))})
-    width, height = images[0].size
-    montage = Image.new("RGB", (width, height * len(picks)))
-    for row, index in enumerate(picks):
-        montage.paste(images[index], (0, row * height))
-    return montage.quantize(colors=255, method=Image.Quantize.MEDIANCUT)
-
-
 def write_gif(
     trajectory: Trajectory,
     path: str | Path,
@@ -225,18 +223,7 @@ def write_gif(
     hold_s: float = 1.0,
 ) -> Path:
     """An animated, looping GIF in real time; the last frame is held ``hold_s`` seconds."""
-    images = frames(trajectory, fps, size, caption=caption)
-    frame_ms = max(10, round(1000.0 / fps))
-    durations = [frame_ms] * len(images)
-    durations[-1] = max(frame_ms, round(1000.0 * hold_s))
-    target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    palette = _shared_palette(images)
-    indexed = [image.quantize(palette=palette, dither=Image.Dither.NONE) for image in images]
-    indexed[0].save(
-        target, save_all=True, append_images=indexed[1:], duration=durations, loop=0, optimize=False
-    )
-    return target
+    return save_gif(frames(trajectory, fps, size, caption=caption), path, fps=fps, hold_s=hold_s)
 
 
 def write_strip(
@@ -249,16 +236,12 @@ def write_strip(
 ) -> Path:
     """A PNG of ``frames`` frames evenly spaced in time, stacked top to bottom, each labelled with its
     time, under a header with ``caption``."""
-    count = int(frames)
-    if count < 1:
-        raise InvalidInputError(f"a strip needs at least 1 frame, got {frames}")
+    times = strip_times(trajectory.duration_s, frames)
     size = _check_size(size)
-    times = np.linspace(0.0, trajectory.duration_s, count) if count > 1 else np.array([0.0])
     images = [_draw_scene(trajectory, float(t), None, size) for t in times]
     strip = stack_frames(
         images, size, caption, header_fraction=0.14, header_rgb=BACKGROUND_RGB, text_rgb=BAND_RGB
     )
-    target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
+    target = output_path(path)
     strip.save(target, format="PNG")
     return target
