@@ -10,7 +10,6 @@ from __future__ import annotations
 import json
 import os
 import re
-import tempfile
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
@@ -18,7 +17,8 @@ from typing import Any
 
 from lexicon.loaders import KINDS, Reporter, load_file, load_warriner
 from lexicon.words import Lexicon
-from vadcli.errors import InvalidInputError, InvalidOptionError, OutputError
+from vadcli.atomic import replacing
+from vadcli.errors import InvalidInputError, InvalidOptionError
 
 DATA_DIR_ENV = "VAD_DATA_DIR"
 INDEX_FILE = "lexicons.json"
@@ -126,15 +126,8 @@ def _read_index() -> dict[str, RegisteredLexicon]:
 def _write_index(entries: dict[str, RegisteredLexicon]) -> None:
     where = index_path()
     payload = {"format": INDEX_FORMAT, "lexicons": {n: e.to_json() for n, e in sorted(entries.items())}}
-    try:
-        where.parent.mkdir(parents=True, exist_ok=True)
-        handle, temporary = tempfile.mkstemp(prefix=".lexicons-", suffix=".tmp", dir=where.parent)
-        with os.fdopen(handle, "w", encoding="utf-8") as stream:
-            json.dump(payload, stream, indent=2)
-            stream.write("\n")
-        os.replace(temporary, where)
-    except OSError as error:
-        raise OutputError(f"{where}: cannot write the lexicon index ({error.strerror})") from None
+    with replacing(where, create_folder=True) as temporary:
+        temporary.write_text(json.dumps(payload, indent=2) + "\n", encoding="utf-8")
 
 
 def _clean_name(name: str | None, path: Path) -> str:

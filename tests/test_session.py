@@ -157,6 +157,30 @@ def test_failed_write_leaves_the_old_file_and_no_temp_files(tmp_path: Path, monk
     assert [p.name for p in tmp_path.iterdir()] == ["s.h5"]
 
 
+def test_replacing_is_the_one_atomic_write_every_file_uses(tmp_path: Path) -> None:
+    from vadcli.atomic import replacing
+
+    target = tmp_path / "results.csv"
+    target.write_text("old\n")
+    with pytest.raises(RuntimeError), replacing(target) as temp:
+        temp.write_text("half")
+        raise RuntimeError("stopped mid-write")
+    assert target.read_text() == "old\n" and sorted(p.name for p in tmp_path.iterdir()) == ["results.csv"]
+    previous = os.umask(0o027)
+    try:
+        with replacing(target) as temp:
+            temp.write_text("new\n")
+    finally:
+        os.umask(previous)
+    assert target.read_text() == "new\n"
+    assert target.stat().st_mode & 0o777 == 0o640
+    with pytest.raises(OutputError, match=r"folder .* does not exist"), replacing(tmp_path / "no" / "x.json"):
+        pass
+    with replacing(tmp_path / "made" / "x.json", create_folder=True) as temp:
+        temp.write_text("{}")
+    assert (tmp_path / "made" / "x.json").read_text() == "{}"
+
+
 def test_merge_combines_files_and_rejects_mixed_robots() -> None:
     a, b = small_session(2), small_session(3)
     merged = merge_sessions([a, b])

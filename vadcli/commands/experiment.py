@@ -21,13 +21,11 @@ so that an interrupted sweep resumes without redoing finished runs.
 from __future__ import annotations
 
 import csv
-import errno
 import io
 import json
 import math
 import os
 import platform
-import tempfile
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, fields
@@ -38,8 +36,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from vadcli import __version__, defaults
+from vadcli.atomic import replacing
 from vadcli.console import NULL_REPORTER, Reporter
-from vadcli.errors import InvalidOptionError, OutputError, SessionFileError
+from vadcli.errors import InvalidOptionError, SessionFileError
 from vadcli.executors import Executor, single_thread_torch
 from vadcli.model.records import METHODS
 from vadcli.seeding import check_seed
@@ -624,54 +623,32 @@ def read_results(path: str | Path) -> ResultsFile:
     return ResultsFile(settings=settings, results=results, sweeps=sweeps, created_at=created)
 
 
-def _publish(temp_name: str, target: Path) -> None:
-    """Give the finished temp file the permissions of a newly created file, then rename it."""
-    mask = os.umask(0)
-    os.umask(mask)
-    os.chmod(temp_name, 0o666 & ~mask)
-    os.replace(temp_name, target)
-
-
 def write_results(path: str | Path, contents: ResultsFile) -> None:
     """Write the whole results file atomically (temp file + rename); the CSV goes next to it."""
     import h5py
 
-    target = Path(path)
-    folder = target.parent if str(target.parent) else Path(".")
-    if not folder.exists():
-        raise OutputError(f"{target}: folder {folder} does not exist")
-    descriptor, temp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=folder)
-    os.close(descriptor)
     text = h5py.string_dtype("utf-8")
-    try:
-        with h5py.File(temp_name, "w", track_order=True) as handle:
-            handle.attrs["format"] = RESULTS_FORMAT
-            handle.attrs["format_version"] = RESULTS_VERSION
-            handle.attrs["tool_version"] = __version__
-            handle.attrs["created_at"] = contents.created_at
-            handle.attrs["updated_at"] = now_iso()
-            handle.attrs["settings"] = json.dumps(contents.settings.as_dict(), sort_keys=True)
-            handle.attrs["sweeps"] = json.dumps(list(contents.sweeps))
-            runs = handle.create_group("runs")
-            for key in sorted(contents.results):
-                result = contents.results[key]
-                group = runs.create_group(group_name(key))
-                group.attrs["method"] = result["method"]
-                group.attrs["emotions"] = int(result["emotions"])
-                group.attrs["seed"] = int(result["seed"])
-                group.attrs["wall_time_s"] = float(result["timings"]["total_s"])
-                group.create_dataset("queries", data=np.asarray(result["queries"], dtype=np.int64))
-                for metric in CURVE_METRICS:
-                    values = [np.nan if v is None else v for v in result["metrics"][metric]]
-                    group.create_dataset(metric, data=np.asarray(values, dtype=np.float64))
-                group.create_dataset("result", data=json.dumps(result), dtype=text)
-        _publish(temp_name, target)
-    except OSError as error:
-        reason = "disk full" if error.errno == errno.ENOSPC else (error.strerror or str(error))
-        raise OutputError(f"{target}: cannot write ({reason}); nothing was changed") from None
-    finally:
-        if os.path.exists(temp_name):
-            os.unlink(temp_name)
+    with replacing(path) as temp, h5py.File(temp, "w", track_order=True) as handle:
+        handle.attrs["format"] = RESULTS_FORMAT
+        handle.attrs["format_version"] = RESULTS_VERSION
+        handle.attrs["tool_version"] = __version__
+        handle.attrs["created_at"] = contents.created_at
+        handle.attrs["updated_at"] = now_iso()
+        handle.attrs["settings"] = json.dumps(contents.settings.as_dict(), sort_keys=True)
+        handle.attrs["sweeps"] = json.dumps(list(contents.sweeps))
+        runs = handle.create_group("runs")
+        for key in sorted(contents.results):
+            result = contents.results[key]
+            group = runs.create_group(group_name(key))
+            group.attrs["method"] = result["method"]
+            group.attrs["emotions"] = int(result["emotions"])
+            group.attrs["seed"] = int(result["seed"])
+            group.attrs["wall_time_s"] = float(result["timings"]["total_s"])
+            group.create_dataset("queries", data=np.asarray(result["queries"], dtype=np.int64))
+            for metric in CURVE_METRICS:
+                values = [np.nan if v is None else v for v in result["metrics"][metric]]
+                group.create_dataset(metric, data=np.asarray(values, dtype=np.float64))
+            group.create_dataset("result", data=json.dumps(result), dtype=text)
 
 
 def tidy_rows(results: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
@@ -716,17 +693,8 @@ def write_csv(path: str | Path, results: Iterable[Mapping[str, Any]]) -> None:
     writer.writeheader()
     for row in tidy_rows(results):
         writer.writerow({k: ("" if row[k] is None else row[k]) for k in CSV_COLUMNS})
-    target = Path(path)
-    descriptor, temp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    try:
-        with os.fdopen(descriptor, "w", encoding="utf-8") as handle:
-            handle.write(buffer.getvalue())
-        _publish(temp_name, target)
-    except OSError as error:
-        raise OutputError(f"{target}: cannot write ({error.strerror or error})") from None
-    finally:
-        if os.path.exists(temp_name):
-            os.unlink(temp_name)
+    with replacing(path) as temp:
+        temp.write_text(buffer.getvalue(), encoding="utf-8")
 
 
 def settings_difference(stored: RunSettings, wanted: RunSettings) -> list[str]:

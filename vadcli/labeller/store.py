@@ -2,9 +2,10 @@
 
 The output labels file is the input session (its trajectories and any labels it already had) plus the
 labels given here, with one ``label`` history entry. It is rewritten after *every* accepted label and
-every undo: the session is written to a temporary file in the output's folder, flushed to disk
-(``fsync``), renamed over the output (``os.replace``, atomic) and the folder is synced, so a crash,
-Ctrl-C, a closed terminal or a power cut leaves either the previous complete file or the new one.
+every undo through ``write_session``: the session is written to a temporary file in the output's folder,
+flushed to disk (``fsync``), renamed over the output (``os.replace``, atomic) and the folder is synced
+(``vadcli.atomic``), so a crash, Ctrl-C, a closed terminal or a power cut leaves either the previous
+complete file or the new one.
 
 Saving happens in the calling thread (plain mode: the next prompt appears only once the label is on
 disk), or, after ``save_in_background()`` (the app), in one writer thread, so that the next query
@@ -38,40 +39,10 @@ def _signature(label: Label) -> tuple[str, str, str, str, tuple[float, float, fl
     return (label.trajectory, label.labeller, label.time, label.source, tuple(label.vad.as_array().tolist()))
 
 
-def _fsync_folder(folder: Path) -> None:
-    try:
-        descriptor = os.open(folder, os.O_RDONLY)
-    except OSError:  # some systems cannot open folders; the rename is still atomic
-        return
-    try:
-        os.fsync(descriptor)
-    except OSError:
-        pass
-    finally:
-        os.close(descriptor)
-
-
 def write_session_durably(session: Session, path: Path) -> None:
-    """``write_session`` into a temporary file beside ``path``, fsync it, then rename it over ``path``."""
-    folder = path.parent if str(path.parent) else Path(".")
-    if not folder.exists():
-        raise OutputError(f"{path}: folder {folder} does not exist")
-    handle, temp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".saving", dir=folder)
-    os.close(handle)
-    temp = Path(temp_name)
-    try:
-        write_session(session, temp)
-        with temp.open("rb+") as stream:
-            os.fsync(stream.fileno())
-        os.replace(temp, path)
-    except OSError as error:
-        raise OutputError(
-            f"{path}: cannot write ({error.strerror or error}); the last saved file is kept"
-        ) from None
-    finally:
-        if temp.exists():
-            temp.unlink()
-    _fsync_folder(folder)
+    """Save the labels file: ``write_session`` writes a temporary file, fsyncs it, renames it over
+    ``path`` and syncs the folder (``vadcli.atomic``); a failure keeps the last saved file."""
+    write_session(session, path)
 
 
 def _check_writable(path: Path) -> None:

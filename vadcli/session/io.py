@@ -5,13 +5,11 @@ Every problem with a file becomes one SessionFileError line naming the file and 
 
 from __future__ import annotations
 
-import errno
 import hashlib
 import io
 import json
 import os
 import sys
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,6 +19,7 @@ import h5py
 import numpy as np
 
 from vadcli import __version__
+from vadcli.atomic import replacing
 from vadcli.errors import InvalidInputError, OutputError, SessionFileError
 from vadcli.session import schema as S
 from vadcli.session.model import Label, ModelRecord, Session, StoredTrajectory, task_key
@@ -354,44 +353,8 @@ def write_session(session: Session, path: str | Path, *, inputs: Sequence[str | 
             raise OutputError(f"{name}: refusing to overwrite an input file; choose another output path")
     if target.is_dir():
         raise OutputError(f"{name}: is a directory")
-    folder = target.parent if str(target.parent) else Path(".")
-    if not folder.exists():
-        raise OutputError(f"{name}: folder {folder} does not exist")
-    handle_fd, temp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=folder)
-    os.close(handle_fd)
-    try:
-        with h5py.File(temp_name, "w", track_order=True) as handle:
-            _write(handle, session)
-        with open(temp_name, "rb+") as synced:
-            os.fsync(synced.fileno())
-        os.chmod(temp_name, 0o666 & ~_umask())
-        os.replace(temp_name, target)
-        _fsync_folder(folder)
-    except OSError as error:
-        reason = "disk full" if error.errno == errno.ENOSPC else (error.strerror or _first_line(error))
-        raise OutputError(f"{name}: cannot write ({reason}); nothing was changed") from None
-    finally:
-        if os.path.exists(temp_name):
-            os.unlink(temp_name)
-
-
-def _fsync_folder(folder: Path) -> None:
-    try:
-        descriptor = os.open(folder, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(descriptor)
-    except OSError:
-        pass
-    finally:
-        os.close(descriptor)
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
+    with replacing(target) as temp, h5py.File(temp, "w", track_order=True) as handle:
+        _write(handle, session)
 
 
 def _same_file(a: Path, b: Path) -> bool:
