@@ -35,13 +35,13 @@ from robots.cassie.model import (
 from vadcli.errors import InvalidInputError, OutputError
 from vadcli.render.common import (
     check_size,
-    font,
     output_path,
     save_gif,
     stack_frames,
     state_at,
     strip_times,
 )
+from vadcli.render.common import font as _font
 from vadcli.types import FloatArray, Trajectory
 
 DEFAULT_SIZE = (640, 256)
@@ -94,10 +94,6 @@ CSV_COLUMNS = (
 (angles in radians)."""
 
 _CASSIE = Cassie()
-
-
-_font = font
-_check_size = check_size
 
 
 # -------------------------------------------------------------------------------- kinematics
@@ -405,7 +401,7 @@ def draw_frame(
     """One RGB frame of ``trajectory`` at ``time_s`` seconds (clamped to [0, duration])."""
     if not math.isfinite(time_s):
         raise InvalidInputError(f"time must be a finite number of seconds, got {time_s!r}")
-    return _draw_scene(trajectory, float(time_s), caption, _check_size(size))
+    return _draw_scene(trajectory, float(time_s), caption, check_size(size))
 
 
 def frame_times(trajectory: Trajectory, fps: float) -> FloatArray:
@@ -424,11 +420,8 @@ def frames(
     caption: str | None = None,
 ) -> list[Image.Image]:
     """Frames at ``fps`` in real time (see ``frame_times``)."""
-    size = _check_size(size)
+    size = check_size(size)
     return [_draw_scene(trajectory, float(t), caption, size) for t in frame_times(trajectory, fps)]
-
-
-_output = output_path
 
 
 def write_gif(
@@ -454,12 +447,12 @@ def write_strip(
 ) -> Path:
     """A PNG of ``frames`` frames evenly spaced in time, stacked top to bottom, under a caption."""
     times = strip_times(trajectory.duration_s, frames)
-    size = _check_size(size)
+    size = check_size(size)
     images = [_draw_scene(trajectory, float(t), None, size) for t in times]
     strip = stack_frames(
         images, size, caption, header_fraction=0.1, header_rgb=BACKGROUND_RGB, text_rgb=BAND_RGB
     )
-    target = _output(path)
+    target = output_path(path)
     strip.save(target, format="PNG")
     return target
 
@@ -467,7 +460,7 @@ def write_strip(
 # ------------------------------------------------------------------------------------ exports
 def export_csv(trajectory: Trajectory, path: str | Path) -> Path:
     """The pelvis trajectory, one row per knot (T + 1 rows), columns ``CSV_COLUMNS`` with a header."""
-    target = _output(path)
+    target = output_path(path)
     try:
         with target.open("w", newline="", encoding="utf-8") as handle:
             writer = csv.writer(handle)
@@ -537,7 +530,7 @@ def export_motion_csv(trajectory: Trajectory, path: str | Path) -> Path:
         ]
     )
     assert rows.shape[0] == MOTION_ROWS
-    target = _output(path)
+    target = output_path(path)
     try:
         with target.open("w", newline="", encoding="utf-8") as handle:
             writer = csv.writer(handle)

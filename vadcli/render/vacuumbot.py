@@ -20,13 +20,13 @@ from robots.vacuumbot.model import ARM_PIVOT_HEIGHT, CART_HEIGHT, CART_WIDTH, WO
 from vadcli.errors import InvalidInputError
 from vadcli.render.common import (
     check_size,
-    font,
     output_path,
     save_gif,
     stack_frames,
     state_at,
     strip_times,
 )
+from vadcli.render.common import font as _font
 from vadcli.types import FloatArray, Trajectory
 
 DEFAULT_SIZE = (640, 200)
@@ -57,10 +57,6 @@ BODY_CLEARANCE = 10.0
 """The body is drawn from this height (px) above the cart's base, so a crouch stays above the floor."""
 SLEEVE_LENGTH = 56.0
 DUST_RADIUS = 9.0
-
-
-_font = font
-_check_size = check_size
 
 
 class _Layout:
@@ -189,7 +185,7 @@ def draw_frame(
     """One RGB frame of ``trajectory`` at ``time_s`` seconds (clamped to [0, duration])."""
     if not math.isfinite(time_s):
         raise InvalidInputError(f"time must be a finite number of seconds, got {time_s!r}")
-    return _draw_scene(trajectory, float(time_s), caption, _check_size(size))
+    return _draw_scene(trajectory, float(time_s), caption, check_size(size))
 
 
 def frame_times(trajectory: Trajectory, fps: float) -> FloatArray:
@@ -209,7 +205,7 @@ def frames(
     caption: str | None = None,
 ) -> list[Image.Image]:
     """Frames at ``fps`` in real time (see ``frame_times``)."""
-    size = _check_size(size)
+    size = check_size(size)
     return [_draw_scene(trajectory, float(t), caption, size) for t in frame_times(trajectory, fps)]
 
 
@@ -237,7 +233,7 @@ def write_strip(
     """A PNG of ``frames`` frames evenly spaced in time, stacked top to bottom, each labelled with its
     time, under a header with ``caption``."""
     times = strip_times(trajectory.duration_s, frames)
-    size = _check_size(size)
+    size = check_size(size)
     images = [_draw_scene(trajectory, float(t), None, size) for t in times]
     strip = stack_frames(
         images, size, caption, header_fraction=0.14, header_rgb=BACKGROUND_RGB, text_rgb=BAND_RGB
