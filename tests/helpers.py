@@ -2,33 +2,21 @@
 
 from __future__ import annotations
 
-import numpy as np
+from dataclasses import replace
 
 from robots.vacuumbot import VacuumBot
 from vadcli.commands import label, query, train
 from vadcli.session.model import Label, Session, StoredTrajectory
-from vadcli.types import VAD, Trajectory
+from vadcli.types import VAD
 
 FAST = {"base_iterations": 20, "style_iterations": 40}
 
 
 def straight_trajectory(start: float = 100.0, dust: float = 700.0) -> StoredTrajectory:
     """The warm-start motion of a task, rolled out exactly (no optimisation)."""
-    import torch
-
     robot = VacuumBot()
     task = robot.make_task(start, dust)
-    controls = robot.initial_controls(task)
-    steps = len(controls)
-    states = robot.rollout(
-        torch.tensor(robot.initial_state(task))[None],
-        torch.tensor(controls)[None],
-        torch.tensor([0.2], dtype=torch.float64),
-        torch.ones(1, steps, dtype=torch.bool),
-    )[0].numpy()
-    traj = Trajectory(
-        task=task, states=states, controls=controls, dts=np.full(steps, 0.2), target=VAD(0.1, 0.2, 0.3)
-    )
+    traj = replace(robot.simulate(task, robot.initial_controls(task), 0.2), target=VAD(0.1, 0.2, 0.3))
     return StoredTrajectory(trajectory=traj, features=robot.features(traj), origin="query", round=0, seed=7)
 
 

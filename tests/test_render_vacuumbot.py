@@ -6,7 +6,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 from PIL import Image, ImageSequence
 
 from robots.vacuumbot import VacuumBot
@@ -27,14 +26,7 @@ ROBOT = VacuumBot()
 
 
 def plan(task: Task, controls: np.ndarray, dt: float = 0.2) -> Trajectory:
-    steps = controls.shape[0]
-    states = ROBOT.rollout(
-        torch.tensor(ROBOT.initial_state(task))[None],
-        torch.tensor(controls)[None],
-        torch.tensor([dt], dtype=torch.float64),
-        torch.ones(1, steps, dtype=torch.bool),
-    )[0].numpy()
-    return Trajectory(task=task, states=states, controls=controls, dts=np.full(steps, dt))
+    return ROBOT.simulate(task, controls, dt)
 
 
 @pytest.fixture(scope="module")

@@ -19,14 +19,7 @@ from vadcli.types import Trajectory
 
 
 def rollout(robot: VacuumBot, task, controls: np.ndarray, dt: float) -> Trajectory:
-    steps = len(controls)
-    states = robot.rollout(
-        torch.tensor(robot.initial_state(task))[None],
-        torch.tensor(controls)[None],
-        torch.tensor([dt], dtype=torch.float64),
-        torch.ones(1, steps, dtype=torch.bool),
-    )[0].numpy()
-    return Trajectory(task=task, states=states, controls=controls, dts=np.full(steps, dt))
+    return robot.simulate(task, controls, dt)
 
 
 def test_registry_knows_vacuumbot_and_rejects_unknown_names() -> None:

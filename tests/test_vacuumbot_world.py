@@ -7,7 +7,6 @@ import time
 
 import numpy as np
 import pytest
-import torch
 
 from robots.vacuumbot import VacuumBot
 from robots.vacuumbot.model import STATE_HIGH, STATE_LOW
@@ -20,14 +19,7 @@ ROBOT = VacuumBot()
 
 def plan(task: Task, controls: np.ndarray, dt: float = 0.2) -> Trajectory:
     """Roll ``controls`` out through the planning model's torch dynamics."""
-    steps = controls.shape[0]
-    states = ROBOT.rollout(
-        torch.tensor(ROBOT.initial_state(task))[None],
-        torch.tensor(controls)[None],
-        torch.tensor([dt], dtype=torch.float64),
-        torch.ones(1, steps, dtype=torch.bool),
-    )[0].numpy()
-    return Trajectory(task=task, states=states, controls=controls, dts=np.full(steps, dt))
+    return ROBOT.simulate(task, controls, dt)
 
 
 @pytest.fixture(scope="module")

@@ -144,6 +144,19 @@ class VacuumBot:
         )
 
     # -------------------------------------------------------------------------------- dynamics
+    def simulate(self, task: Task, controls: FloatArray, dt: float) -> Trajectory:
+        """The trajectory that ``controls`` (T, 3) held for ``dt`` each produce from the task's start."""
+        import torch
+
+        steps = len(controls)
+        states = self.rollout(
+            torch.tensor(self.initial_state(task))[None],
+            torch.tensor(controls)[None],
+            torch.tensor([dt], dtype=torch.float64),
+            torch.ones(1, steps, dtype=torch.bool),
+        )[0].numpy()
+        return Trajectory(task=task, states=states, controls=controls, dts=np.full(steps, dt))
+
     def rollout(
         self, initial: torch.Tensor, controls: torch.Tensor, dt: torch.Tensor, active: torch.Tensor
     ) -> torch.Tensor:

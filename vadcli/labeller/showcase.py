@@ -22,12 +22,11 @@ import numpy as np
 
 from vadcli.session.io import write_session
 from vadcli.session.model import Session, StoredTrajectory
-from vadcli.types import VAD, Trajectory
+from vadcli.types import VAD
 
 
 def demo_session(count: int = 6, seed: int = 0) -> Session:
     """``count`` VacuumBot motions with random tasks, jumps and arm swings (real dynamics)."""
-    import torch
 
     from robots.vacuumbot import VacuumBot
 
@@ -43,14 +42,7 @@ def demo_session(count: int = 6, seed: int = 0) -> Session:
         swing = int(rng.integers(2, max(3, steps - 3)))
         controls[swing, 1] = float(rng.uniform(0.4, 1.0)) * float(rng.choice([-1.0, 1.0]))
         controls[min(swing + 1, steps - 1), 1] = -controls[swing, 1]
-        dt = float(rng.uniform(0.15, 0.25))
-        states = robot.rollout(
-            torch.tensor(robot.initial_state(task))[None],
-            torch.tensor(controls)[None],
-            torch.tensor([dt], dtype=torch.float64),
-            torch.ones(1, steps, dtype=torch.bool),
-        )[0].numpy()
-        trajectory = Trajectory(task=task, states=states, controls=controls, dts=np.full(steps, dt))
+        trajectory = robot.simulate(task, controls, float(rng.uniform(0.15, 0.25)))
         items.append(StoredTrajectory(trajectory=trajectory, features=robot.features(trajectory), round=0))
     return Session(robot="vacuumbot", robot_spec=robot.spec.as_dict()).with_trajectories(items)
 
