@@ -82,10 +82,10 @@ from vadcli.types import FloatArray, Trajectory
 GRAVITY = VacuumBotParameters().gravity
 ARM_SPRING = VacuumBotParameters().arm_spring
 CROUCH_DEPTH = -float(STATE_LOW[2])
+"""How far (px) the chassis can sink below the wheels' floor contact (9.25)."""
 PUSH_OFF_TOLERANCE = 3.0
 """Wheels this close to the floor (px) at the start of a planned thrust count as standing: a landing
 leaves them bouncing about 1-2 px above it (the crouch groove's end stop) for a moment."""
-"""How far (px) the chassis can sink below the wheels' floor contact (9.25)."""
 WHEEL_RADIUS = 14.0
 WHEEL_OFFSET = 55.0
 """Horizontal distance (px) of each wheel from the cart's centre."""
@@ -356,13 +356,13 @@ def execute(
             ax = min(ax, (speed_max - vx) / h) if ax > 0.0 else max(ax, (-speed_max - vx) / h)
             fx = TOTAL_MASS * (ax - friction * vx)
             # Vertical thruster, only with the wheels on the floor (or through a push-off interval).
-            if take_off:
-                ay = _clip(_launch(launch_y - y, launch_vy, vy, (n - substep) * h), thrust_max)
+            if push_off or carriage.position.y <= FLOOR_TOLERANCE:  # take_off implies push_off
+                if take_off:
+                    ay = _launch(launch_y - y, launch_vy, vy, (n - substep) * h)
+                else:
+                    ay = _track(ry[i] - y, rvy[i], vy, ray[i], omega, hy[i])
+                ay = _clip(ay, thrust_max)
                 ay = min(ay, (fall_max - vy) / h) if ay > 0.0 else ay  # the model's 300 px/s climb limit
-                fy = TOTAL_MASS * (ay + GRAVITY)
-            elif push_off or carriage.position.y <= FLOOR_TOLERANCE:
-                ay = _clip(_track(ry[i] - y, rvy[i], vy, ray[i], omega, hy[i]), thrust_max)
-                ay = min(ay, (fall_max - vy) / h) if ay > 0.0 else ay
                 fy = TOTAL_MASS * (ay + GRAVITY)
             else:
                 fy = 0.0
