@@ -120,25 +120,24 @@ def bench_vacuumbot(repeats: int, console: Console, pymunk_batches: int = 0) -> 
     dt = torch.full((20,), 0.2, dtype=torch.float64)
     from robots.vacuumbot import native
 
-    results = {}
+    def fast(*args: Any) -> Any:
+        return fast_rollout(*args, robot.parameters)
+
     compiled = native.LIBRARY
-    for label, function, library in (
+    cases: list[tuple[str, Any, Any]] = [
         ("torch reference (VacuumBot.rollout)", robot.rollout, compiled),
-        ("numpy adjoint (fast_rollout, no kernel)", lambda *a: fast_rollout(*a, robot.parameters), None),
-        (
-            "compiled kernel (fast_rollout, _rollout.c)",
-            lambda *a: fast_rollout(*a, robot.parameters),
-            compiled,
-        ),
-    ):
-        if function is not robot.rollout and library is None and label.startswith("compiled"):
-            continue
+        ("numpy adjoint (fast_rollout, no kernel)", fast, None),
+    ]
+    if compiled is not None:
+        cases.append(("compiled kernel (fast_rollout, _rollout.c)", fast, compiled))
+    results = {}
+    for label, function, library in cases:
 
         def step(function: Any = function) -> None:
             u = controls.clone().requires_grad_(True)
             function(initial, u, dt, active).sum().backward()
 
-        native.LIBRARY = library
+        native.LIBRARY = library  # which path fast_rollout takes
         try:
             step()
             times, _ = timed(step, 30)

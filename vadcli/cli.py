@@ -48,7 +48,7 @@ def _root(
         False, "--version", is_eager=True, callback=_print_version, help="Print the version and exit."
     ),
 ) -> None:
-    """Teach robots expressive functional motion in Valence-Arousal-Dominance space."""
+    pass
 
 
 Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="No human output on stderr.")]
