@@ -9,6 +9,7 @@ from __future__ import annotations
 import ctypes
 import importlib.machinery
 import os
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -61,8 +62,10 @@ def available() -> bool:
     return LIBRARY is not None
 
 
+@lru_cache(maxsize=8)
 def _params(p: VacuumBotParameters) -> np.ndarray:
-    return np.concatenate(
+    """The kernel's constant block (see _rollout.c), built once per parameter set; read-only."""
+    block = np.concatenate(
         [
             [p.arm_spring, p.gravity, p.friction, FLOOR_TOLERANCE, MIN_FLOOR_ANGLE, np.pi - MIN_FLOOR_ANGLE],
             CONTROL_SCALE,
@@ -70,6 +73,8 @@ def _params(p: VacuumBotParameters) -> np.ndarray:
             STATE_HIGH,
         ]
     ).astype(np.float64)
+    block.setflags(write=False)
+    return block
 
 
 def _ptr(array: np.ndarray) -> ctypes._Pointer:  # type: ignore[type-arg]
