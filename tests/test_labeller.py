@@ -415,13 +415,13 @@ def test_hangup_waits_for_the_save_in_progress(
     import vadcli.labeller.store as store_module
     from vadcli.labeller.entry import _flush_on_signals
 
-    real_write = store_module.write_session_durably
+    real_write = store_module.write_session
 
     def slow_write(session: Session, path: Path) -> None:
         time.sleep(0.4)
         real_write(session, path)
 
-    monkeypatch.setattr(store_module, "write_session_durably", slow_write)
+    monkeypatch.setattr(store_module, "write_session", slow_write)
     out = tmp_path / "slow.h5"
     store = LabelStore.open(queries, out, labeller="ann")
     store.save_in_background()

@@ -39,12 +39,6 @@ def _signature(label: Label) -> tuple[str, str, str, str, tuple[float, float, fl
     return (label.trajectory, label.labeller, label.time, label.source, tuple(label.vad.as_array().tolist()))
 
 
-def write_session_durably(session: Session, path: Path) -> None:
-    """Save the labels file: ``write_session`` writes a temporary file, fsyncs it, renames it over
-    ``path`` and syncs the folder (``vadcli.atomic``); a failure keeps the last saved file."""
-    write_session(session, path)
-
-
 def _check_writable(path: Path) -> None:
     """Fail now, before anyone labels, if ``path``'s folder is missing or read-only."""
     folder = path.parent if str(path.parent) else Path(".")
@@ -177,7 +171,7 @@ class LabelStore:
         """Write the output now (in this thread)."""
         start = time.perf_counter()
         session = self.session()
-        write_session_durably(session, self.output_path)
+        write_session(session, self.output_path)
         self._saved(session, time.perf_counter() - start)
 
     def _saved(self, session: Session, seconds: float) -> None:
@@ -292,7 +286,7 @@ class _BackgroundSaver:
                 self._writing = True
             start = time.perf_counter()
             try:
-                write_session_durably(session, self.store.output_path)
+                write_session(session, self.store.output_path)
                 error = None
             except OutputError as failure:
                 error = failure
