@@ -160,6 +160,11 @@ class TrainOptions:
     correlation_weight: float = 0.0
     """Adds ``weight * mean over V, A, D of (1 - Pearson r within the batch)`` to the MSE loss (0: MSE
     only). MSE alone shrinks the weakly predictable dimensions towards the mean; the metric is r."""
+    teachers: tuple[str, ...] = ()
+    """Artefacts whose mean prediction (z scale) on the train sentences is mixed into the targets:
+    distilling an ensemble into one model of the same size (empty: gold targets only)."""
+    teacher_weight: float = 0.5
+    """Train target = (1 - w) * gold + w * teachers' mean, when ``teachers`` is not empty."""
     seed: int = 0
     threads: int | None = 1
     """torch threads during training (None: torch's default). One thread is reproducible across runs
@@ -199,6 +204,11 @@ class TrainOptions:
             raise InvalidOptionError(f"correlation weight must be >= 0, got {self.correlation_weight}")
         if not 0 <= self.dropout < 1 or not 0 <= self.warmup_fraction < 1:
             raise InvalidOptionError("dropout and warm-up fraction must lie in [0, 1)")
+        if not (math.isfinite(self.teacher_weight) and 0 <= self.teacher_weight <= 1):
+            raise InvalidOptionError(f"teacher weight must lie in [0, 1], got {self.teacher_weight}")
+        missing = [t for t in self.teachers if not Path(t).is_file()]
+        if missing:
+            raise InvalidOptionError(f"teacher artefact not found: {missing[0]}")
 
     def to_json(self) -> dict[str, Any]:
         data = asdict(self)
@@ -213,7 +223,7 @@ class TrainProgress:
     """One progress event of training or evaluation."""
 
     stage: str
-    """``"load"``, ``"cache"``, ``"train"``, ``"epoch"``, ``"verify"`` or ``"done"``."""
+    """``"teach"``, ``"load"``, ``"cache"``, ``"train"``, ``"epoch"``, ``"verify"`` or ``"done"``."""
     step: int = 0
     total_steps: int = 0
     epoch: int = 0
@@ -483,6 +493,16 @@ def train_sentence_model(
     try:
         torch.manual_seed(options.seed)
         rng = np.random.default_rng(options.seed)
+        teacher_info: list[dict[str, Any]] = []
+        if options.teachers:
+            teacher_z, teacher_info = _teacher_predictions(
+                options.teachers, [data.texts[i] for i in train_rows], options.threads, report
+            )
+            w = options.teacher_weight
+            targets_z = gold_z.copy()
+            targets_z[train_rows] = (1.0 - w) * gold_z[train_rows] + w * teacher_z
+        else:
+            targets_z = gold_z
         report(TrainProgress("load", message="loading MiniLM"))
         tokenizer, encoder = load_encoder()
         ids = _tokenize(tokenizer, data.texts, options.max_tokens)
@@ -513,7 +533,7 @@ def train_sentence_model(
             return max(0.0, (total - step) / max(1, total - warmup))
 
         scheduler = torch.optim.lr_scheduler.LambdaLR(optimiser, schedule)
-        targets = torch.from_numpy(gold_z.astype(np.float32))
+        targets = torch.from_numpy(targets_z.astype(np.float32))
         history: list[dict[str, Any]] = []
         step = 0
         train_started = time.perf_counter()
@@ -598,6 +618,7 @@ def train_sentence_model(
             "target_scale": "z-score with train mean and population std; predict() applies tanh",
         },
         "options": options.to_json(),
+        "teachers": teacher_info,
         "history": history,
         "timing": {
             "cache_seconds": round(cache_seconds, 1),
@@ -624,6 +645,21 @@ def train_sentence_model(
     _write_meta(out_path, meta)
     report(TrainProgress("done", metrics=metrics, message=f"wrote {out_path}"))
     return meta
+
+
+def _teacher_predictions(
+    teachers: Sequence[str], texts: Sequence[str], threads: int | None, report: ProgressCallback
+) -> tuple[FloatArray, list[dict[str, Any]]]:
+    """The teachers' mean z-scale prediction on ``texts`` and a record of who they were."""
+    predictions = []
+    info = []
+    for index, teacher in enumerate(teachers, start=1):
+        report(TrainProgress("teach", message=f"teacher {index}/{len(teachers)}: predicting the train split"))
+        model = build_sentence_model(Path(teacher))
+        with torch_threads(threads):
+            predictions.append(model.predict_z(texts, batch_size=64))
+        info.append({"file": Path(teacher).name, "sha256": file_sha256(Path(teacher))})
+    return np.mean(predictions, axis=0), info
 
 
 def _correlation_loss(prediction: Any, target: Any) -> Any:

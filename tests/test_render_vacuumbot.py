@@ -155,3 +155,35 @@ def test_invalid_arguments(trajectory: Trajectory, tmp_path: Path) -> None:
         frame_times(trajectory, 0)
     with pytest.raises(InvalidInputError):
         write_strip(trajectory, tmp_path / "none.png", frames=0)
+
+
+def test_a_full_disk_during_an_export_keeps_the_earlier_file(
+    trajectory: Trajectory, tmp_path: Path, monkeypatch
+) -> None:
+    import os
+
+    from vadcli.errors import OutputError
+    from vadcli.exports import write_json, write_waypoints_csv
+
+    gif, png, csv, summary = (tmp_path / name for name in ("m.gif", "m.png", "m.csv", "m.json"))
+    write_gif(trajectory, gif, fps=5)
+    write_strip(trajectory, png, frames=2)
+    write_waypoints_csv(list(ROBOT.spec.state_names), list(ROBOT.spec.control_names), trajectory, csv)
+    write_json({"vad": [0.1, 0.2, 0.3]}, summary)
+    before = {path: path.read_bytes() for path in (gif, png, csv, summary)}
+    assert csv.read_text().splitlines()[0].startswith("time_s,")
+
+    def full_disk(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(os, "replace", full_disk)
+    for write, path in (
+        (lambda: write_gif(trajectory, gif, fps=10), gif),
+        (lambda: write_strip(trajectory, png, frames=3), png),
+        (lambda: write_waypoints_csv(["a"] * 6, ["b"] * 3, trajectory, csv), csv),
+        (lambda: write_json({"vad": []}, summary), summary),
+    ):
+        with pytest.raises(OutputError, match=rf"{path.name}: cannot write \(disk full\)"):
+            write()
+    assert {path: path.read_bytes() for path in before} == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.csv", "m.gif", "m.json", "m.png"]

@@ -110,6 +110,45 @@ def test_training_smoke_run_writes_a_loadable_artefact(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
+def test_distillation_mixes_the_teachers_mean_into_the_train_targets(tmp_path: Path) -> None:
+    from lexicon.sentence import build_sentence_model, file_sha256
+    from lexicon.sentence_train import TrainOptions, _teacher_predictions, read_emobank, train_sentence_model
+
+    if not EMOBANK.is_file():
+        pytest.skip(f"EmoBank not at {EMOBANK}")
+    small = {"epochs": 1, "lora_layers": (5,), "train_limit": 64, "eval_limit": 32, "max_steps": 2}
+    teachers = []
+    for seed in (1, 2):
+        teachers.append(tmp_path / f"teacher{seed}.safetensors")
+        train_sentence_model(EMOBANK, teachers[-1], TrainOptions(seed=seed, **small))
+    texts = list(read_emobank(EMOBANK).texts[:5])
+    mean, info = _teacher_predictions([str(t) for t in teachers], texts, 1, lambda _: None)
+    expected = np.mean([build_sentence_model(t).predict_z(texts) for t in teachers], axis=0)
+    np.testing.assert_allclose(mean, expected, atol=1e-6)
+    assert [i["sha256"] for i in info] == [file_sha256(t) for t in teachers]
+    assert mean.std() > 0.01  # the teachers do not predict a constant
+
+    # Weight 0 trains exactly the teacher-free model; weight 1 trains on the teachers alone.
+    plain = tmp_path / "plain.safetensors"
+    train_sentence_model(EMOBANK, plain, TrainOptions(seed=3, **small))
+    zero = tmp_path / "zero.safetensors"
+    meta = train_sentence_model(
+        EMOBANK, zero, TrainOptions(seed=3, teachers=(str(teachers[0]),), teacher_weight=0.0, **small)
+    )
+    assert zero.read_bytes() == plain.read_bytes()
+    assert meta["teachers"] == [{"file": "teacher1.safetensors", "sha256": file_sha256(teachers[0])}]
+    one = tmp_path / "one.safetensors"
+    train_sentence_model(
+        EMOBANK, one, TrainOptions(seed=3, teachers=(str(teachers[0]),), teacher_weight=1.0, **small)
+    )
+    assert one.read_bytes() != plain.read_bytes()
+    with pytest.raises(Exception, match="teacher artefact not found"):
+        TrainOptions(teachers=(str(tmp_path / "missing.safetensors"),)).validate()
+    with pytest.raises(Exception, match="teacher weight"):
+        TrainOptions(teacher_weight=1.5).validate()
+
+
+@pytest.mark.slow
 def test_evaluate_command_on_emobank_test() -> None:
     from typer.testing import CliRunner
 

@@ -69,6 +69,12 @@ def train(
     correlation_weight: float = typer.Option(
         0.0, "--correlation-weight", min=0.0, help="Weight of the batch (1 - Pearson r) term added to MSE."
     ),
+    teachers: str = typer.Option(
+        "", "--teachers", help="Comma-separated artefacts to distil: their mean prediction joins the targets."
+    ),
+    teacher_weight: float = typer.Option(
+        0.5, "--teacher-weight", min=0.0, max=1.0, help="Target = (1 - w) gold + w teachers' mean."
+    ),
     seed: int = typer.Option(0, "--seed"),
     threads: int = typer.Option(
         1, "--threads", min=1, help="torch threads (1: reproducible, fastest when busy)."
@@ -103,6 +109,8 @@ def train(
             pooling=pooling,
             pool_layers=_layers(pool_layers),
             correlation_weight=correlation_weight,
+            teachers=tuple(t.strip() for t in teachers.split(",") if t.strip()),
+            teacher_weight=teacher_weight,
             seed=seed,
             threads=threads,
         )

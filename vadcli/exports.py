@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import csv
 import json
+from collections.abc import Mapping
 from pathlib import Path
 
+from vadcli.atomic import replacing
 from vadcli.errors import InvalidOptionError, OutputError
 from vadcli.types import Trajectory
 
@@ -46,23 +48,19 @@ def write_waypoints_csv(
     state_names: list[str], control_names: list[str], trajectory: Trajectory, path: Path
 ) -> None:
     """Columns: time_s, every state, then the control held from this waypoint on (empty on the last)."""
-    try:
-        with path.open("w", newline="", encoding="utf-8") as handle:
-            writer = csv.writer(handle)
-            writer.writerow(["time_s", *state_names, *control_names])
-            times = trajectory.times
-            for k in range(trajectory.steps + 1):
-                if k < trajectory.steps:
-                    controls = [f"{v:.6f}" for v in trajectory.controls[k]]
-                else:
-                    controls = [""] * len(control_names)
-                writer.writerow([f"{times[k]:.6f}", *(f"{v:.6f}" for v in trajectory.states[k]), *controls])
-    except OSError as error:
-        raise OutputError(f"{path}: cannot write ({error.strerror or error})") from None
+    with replacing(path) as temporary, temporary.open("w", newline="", encoding="utf-8") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(["time_s", *state_names, *control_names])
+        times = trajectory.times
+        for k in range(trajectory.steps + 1):
+            if k < trajectory.steps:
+                controls = [f"{v:.6f}" for v in trajectory.controls[k]]
+            else:
+                controls = [""] * len(control_names)
+            writer.writerow([f"{times[k]:.6f}", *(f"{v:.6f}" for v in trajectory.states[k]), *controls])
 
 
-def write_json(payload: dict[str, object], path: Path) -> None:
-    try:
-        path.write_text(json.dumps(payload, indent=2, default=float) + "\n", encoding="utf-8")
-    except OSError as error:
-        raise OutputError(f"{path}: cannot write ({error.strerror or error})") from None
+def write_json(payload: Mapping[str, object], path: Path, *, create_folder: bool = False) -> None:
+    """``payload`` as indented JSON (numpy numbers as floats), replacing ``path`` atomically."""
+    with replacing(path, create_folder=create_folder) as temporary:
+        temporary.write_text(json.dumps(payload, indent=2, default=float) + "\n", encoding="utf-8")

@@ -7,7 +7,6 @@ world, drawn as GIFs and PNG strips, and a table of what the simulated human per
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,6 +18,7 @@ from robots import load_robot
 from vadcli.commands import generate, label, query, train
 from vadcli.console import NULL_REPORTER, Reporter
 from vadcli.errors import OutputError
+from vadcli.exports import write_json
 from vadcli.model.records import predict, untrained_model
 from vadcli.queries import QueryTarget
 from vadcli.session.io import write_session
@@ -181,7 +181,7 @@ def run(options: DemoOptions, *, report: Reporter = NULL_REPORTER) -> dict[str, 
         "pairs": pairs,
         "timings_s": timings | {"total": total},
     }
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n", encoding="utf-8")
+    write_json(summary, out / "summary.json")
     report.info(
         f"held-out MSE: untrained {errors[0]['held_out_mse']:.3f} → after {errors[-1]['labels']} labels "
         f"{errors[-1]['held_out_mse']:.3f}; pairs on the correct side: {sum(p['correct'] for p in pairs)}/3"

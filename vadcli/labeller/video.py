@@ -13,6 +13,7 @@ from PIL import Image, ImageDraw
 
 from vadcli.errors import InvalidOptionError, OutputError, PreconditionError
 from vadcli.labeller.terminal_render import animation_times, drawer_for
+from vadcli.render.common import save_image
 from vadcli.types import Trajectory
 
 VIDEO_SIZE = (640, 208)
@@ -125,8 +126,9 @@ def _write_gif(trajectory: Trajectory, target: Path, caption: str | None) -> Pat
     images = motion_frames(trajectory, fps=fps, size=(480, 160), caption=caption)
     durations = [round(1000 / fps)] * len(images)
     durations[-1] = 1000
-    images[0].save(target, save_all=True, append_images=images[1:], duration=durations, loop=0)
-    return target
+    return save_image(
+        images[0], target, format="GIF", save_all=True, append_images=images[1:], duration=durations, loop=0
+    )
 
 
 def _write_strip(trajectory: Trajectory, target: Path, caption: str | None, count: int = 6) -> Path:
@@ -139,5 +141,4 @@ def _write_strip(trajectory: Trajectory, target: Path, caption: str | None, coun
         ImageDraw.Draw(strip).text((6, 4), caption, fill=(43, 45, 66))
     for index, t in enumerate(times):
         strip.paste(drawer(trajectory, float(t), size), (0, header + index * (size[1] + 4)))
-    strip.save(target, format="PNG")
-    return target
+    return save_image(strip, target, format="PNG")

@@ -32,11 +32,13 @@ from robots.cassie.model import (
     STEPS_PER_PHASE,
     Cassie,
 )
-from vadcli.errors import InvalidInputError, OutputError
+from vadcli.atomic import replacing
+from vadcli.errors import InvalidInputError
 from vadcli.render.common import (
     check_size,
     output_path,
     save_gif,
+    save_image,
     stack_frames,
     state_at,
     strip_times,
@@ -452,23 +454,18 @@ def write_strip(
     strip = stack_frames(
         images, size, caption, header_fraction=0.1, header_rgb=BACKGROUND_RGB, text_rgb=BAND_RGB
     )
-    target = output_path(path)
-    strip.save(target, format="PNG")
-    return target
+    return save_image(strip, path, format="PNG")
 
 
 # ------------------------------------------------------------------------------------ exports
 def export_csv(trajectory: Trajectory, path: str | Path) -> Path:
     """The pelvis trajectory, one row per knot (T + 1 rows), columns ``CSV_COLUMNS`` with a header."""
     target = output_path(path)
-    try:
-        with target.open("w", newline="", encoding="utf-8") as handle:
-            writer = csv.writer(handle)
-            writer.writerow(CSV_COLUMNS)
-            for time_s, state in zip(trajectory.times, trajectory.states, strict=True):
-                writer.writerow([f"{time_s:.6f}", *(f"{v:.9g}" for v in state)])
-    except OSError as error:
-        raise OutputError(f"{target}: cannot write ({error.strerror or error})") from None
+    with replacing(target) as temporary, temporary.open("w", newline="", encoding="utf-8") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(CSV_COLUMNS)
+        for time_s, state in zip(trajectory.times, trajectory.states, strict=True):
+            writer.writerow([f"{time_s:.6f}", *(f"{v:.9g}" for v in state)])
     return target
 
 
@@ -531,11 +528,8 @@ def export_motion_csv(trajectory: Trajectory, path: str | Path) -> Path:
     )
     assert rows.shape[0] == MOTION_ROWS
     target = output_path(path)
-    try:
-        with target.open("w", newline="", encoding="utf-8") as handle:
-            writer = csv.writer(handle)
-            for row in rows:
-                writer.writerow([f"{v:.9g}" for v in row])
-    except OSError as error:
-        raise OutputError(f"{target}: cannot write ({error.strerror or error})") from None
+    with replacing(target) as temporary, temporary.open("w", newline="", encoding="utf-8") as handle:
+        writer = csv.writer(handle)
+        for row in rows:
+            writer.writerow([f"{v:.9g}" for v in row])
     return target

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
+from vadcli.atomic import replacing
 from vadcli.errors import InvalidInputError, OutputError
 from vadcli.types import FloatArray, Trajectory
 
@@ -92,18 +93,29 @@ def shared_palette(images: list[Image.Image], samples: int = 8) -> Image.Image:
     return montage.quantize(colors=255, method=Image.Quantize.MEDIANCUT)
 
 
+def save_image(image: Image.Image, path: str | Path, *, format: str, **options: object) -> Path:
+    """``image.save`` to ``path`` (folder created) through a temporary file that replaces it at the end:
+    an interrupted or failed write leaves any earlier file whole. ``format``: "PNG" or "GIF"."""
+    target = output_path(path)
+    with replacing(target) as temporary:
+        image.save(temporary, format=format, **options)
+    return target
+
+
 def save_gif(images: list[Image.Image], path: str | Path, *, fps: float, hold_s: float) -> Path:
     """A looping GIF of ``images`` at ``fps`` with one shared palette; the last frame held ``hold_s`` s."""
     frame_ms = max(10, round(1000.0 / fps))
     durations = [frame_ms] * len(images)
     durations[-1] = max(frame_ms, round(1000.0 * hold_s))
-    target = output_path(path)
     palette = shared_palette(images)
     indexed = [image.quantize(palette=palette, dither=Image.Dither.NONE) for image in images]
-    try:
-        indexed[0].save(
-            target, save_all=True, append_images=indexed[1:], duration=durations, loop=0, optimize=False
-        )
-    except OSError as error:
-        raise OutputError(f"{target}: cannot write ({error.strerror or error})") from None
-    return target
+    return save_image(
+        indexed[0],
+        path,
+        format="GIF",
+        save_all=True,
+        append_images=indexed[1:],
+        duration=durations,
+        loop=0,
+        optimize=False,
+    )

@@ -20,8 +20,8 @@ from robots.vacuumbot.model import ARM_PIVOT_HEIGHT, CART_HEIGHT, CART_WIDTH, WO
 from vadcli.errors import InvalidInputError
 from vadcli.render.common import (
     check_size,
-    output_path,
     save_gif,
+    save_image,
     stack_frames,
     state_at,
     strip_times,
@@ -238,6 +238,4 @@ def write_strip(
     strip = stack_frames(
         images, size, caption, header_fraction=0.14, header_rgb=BACKGROUND_RGB, text_rgb=BAND_RGB
     )
-    target = output_path(path)
-    strip.save(target, format="PNG")
-    return target
+    return save_image(strip, path, format="PNG")
