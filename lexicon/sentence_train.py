@@ -20,7 +20,7 @@ import platform
 import re
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -215,6 +215,7 @@ class TrainOptions:
         for key, value in data.items():
             if isinstance(value, tuple):
                 data[key] = list(value)
+        data["teachers"] = [Path(t).name for t in self.teachers]  # where they were is this machine's business
         return data
 
 
@@ -645,6 +646,63 @@ def train_sentence_model(
     _write_meta(out_path, meta)
     report(TrainProgress("done", metrics=metrics, message=f"wrote {out_path}"))
     return meta
+
+
+DEFAULT_TEACHER_SEEDS = (0, 1, 2, 3)
+"""Seeds of the teachers the shipped model was distilled from."""
+
+
+def teacher_path(out_path: Path, seed: int) -> Path:
+    """Where :func:`train_distilled` keeps the teacher of ``seed``: beside the student."""
+    out_path = Path(out_path)
+    return out_path.with_name(f"{out_path.stem}.teacher-seed{seed}{out_path.suffix}")
+
+
+def train_distilled(
+    emobank_csv: Path,
+    out_path: Path,
+    options: TrainOptions | None = None,
+    teacher_seeds: Sequence[int] = DEFAULT_TEACHER_SEEDS,
+    report: ProgressCallback | None = None,
+) -> dict[str, Any]:
+    """Train one teacher per seed with ``options`` (gold targets), then the student of ``options``
+    distilled from their mean: how the shipped artefact was made.
+
+    Teachers are kept beside the student (:func:`teacher_path`); one that is already there, trained
+    with the same options and intact, is reused, so an interrupted run resumes where it stopped.
+    """
+    options = options or TrainOptions()
+    report = report or _noop
+    if not teacher_seeds:
+        raise InvalidOptionError("distillation needs at least one teacher seed")
+    if len(set(teacher_seeds)) != len(teacher_seeds):
+        raise InvalidOptionError(f"teacher seeds must be distinct, got {list(teacher_seeds)}")
+    teachers = []
+    for count, seed in enumerate(teacher_seeds, start=1):
+        path = teacher_path(out_path, seed)
+        teacher_options = replace(options, teachers=(), seed=seed)
+        if _trained_with(path, teacher_options):
+            report(TrainProgress("teach", message=f"teacher {count}/{len(teacher_seeds)}: reusing {path}"))
+        else:
+            report(
+                TrainProgress("teach", message=f"teacher {count}/{len(teacher_seeds)}: training seed {seed}")
+            )
+            train_sentence_model(emobank_csv, path, teacher_options, report)
+        teachers.append(str(path))
+    return train_sentence_model(emobank_csv, out_path, replace(options, teachers=tuple(teachers)), report)
+
+
+def _trained_with(path: Path, options: TrainOptions) -> bool:
+    """Whether ``path`` is an intact artefact that was trained with exactly ``options``."""
+    try:
+        meta = json.loads(meta_path_for(path).read_text(encoding="utf-8"))
+        return bool(
+            meta.get("options") == options.to_json()
+            and meta.get("artefact_sha256") == file_sha256(path)
+            and "metrics" in meta
+        )
+    except (OSError, ValueError):
+        return False
 
 
 def _teacher_predictions(

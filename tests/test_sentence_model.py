@@ -110,38 +110,56 @@ def test_training_smoke_run_writes_a_loadable_artefact(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_distillation_mixes_the_teachers_mean_into_the_train_targets(tmp_path: Path) -> None:
+def test_distillation_trains_teachers_reuses_them_and_mixes_their_mean_into_the_targets(
+    tmp_path: Path,
+) -> None:
+    from dataclasses import replace
+
     from lexicon.sentence import build_sentence_model, file_sha256
-    from lexicon.sentence_train import TrainOptions, _teacher_predictions, read_emobank, train_sentence_model
+    from lexicon.sentence_train import (
+        TrainOptions,
+        _teacher_predictions,
+        read_emobank,
+        teacher_path,
+        train_distilled,
+        train_sentence_model,
+    )
 
     if not EMOBANK.is_file():
         pytest.skip(f"EmoBank not at {EMOBANK}")
-    small = {"epochs": 1, "lora_layers": (5,), "train_limit": 64, "eval_limit": 32, "max_steps": 2}
-    teachers = []
-    for seed in (1, 2):
-        teachers.append(tmp_path / f"teacher{seed}.safetensors")
-        train_sentence_model(EMOBANK, teachers[-1], TrainOptions(seed=seed, **small))
+    small = TrainOptions(epochs=1, lora_layers=(5,), train_limit=64, eval_limit=32, max_steps=2, seed=3)
+    student = tmp_path / "student.safetensors"
+    messages: list[str] = []
+    meta = train_distilled(EMOBANK, student, small, (1, 2), report=lambda e: messages.append(e.message))
+    teachers = [teacher_path(student, 1), teacher_path(student, 2)]
+    assert [t.name for t in teachers] == [f"student.teacher-seed{i}.safetensors" for i in (1, 2)]
+    assert meta["teachers"] == [{"file": t.name, "sha256": file_sha256(t)} for t in teachers]
+    assert meta["options"]["teachers"] == [t.name for t in teachers] and meta["options"]["seed"] == 3
+    assert sum("training seed" in m for m in messages) == 2
+
     texts = list(read_emobank(EMOBANK).texts[:5])
-    mean, info = _teacher_predictions([str(t) for t in teachers], texts, 1, lambda _: None)
+    mean, _ = _teacher_predictions([str(t) for t in teachers], texts, 1, lambda _: None)
     expected = np.mean([build_sentence_model(t).predict_z(texts) for t in teachers], axis=0)
     np.testing.assert_allclose(mean, expected, atol=1e-6)
-    assert [i["sha256"] for i in info] == [file_sha256(t) for t in teachers]
     assert mean.std() > 0.01  # the teachers do not predict a constant
 
-    # Weight 0 trains exactly the teacher-free model; weight 1 trains on the teachers alone.
+    # A second run reuses the intact teachers and retrains the same student, byte for byte.
+    before = student.read_bytes()
+    stamps = [t.stat().st_mtime_ns for t in teachers]
+    messages.clear()
+    train_distilled(EMOBANK, student, small, (1, 2), report=lambda e: messages.append(e.message))
+    assert sum("reusing" in m for m in messages) == 2 and [t.stat().st_mtime_ns for t in teachers] == stamps
+    assert student.read_bytes() == before
+
+    # Weight 0 trains exactly the teacher-free model; weight 1 a different one.
     plain = tmp_path / "plain.safetensors"
-    train_sentence_model(EMOBANK, plain, TrainOptions(seed=3, **small))
-    zero = tmp_path / "zero.safetensors"
-    meta = train_sentence_model(
-        EMOBANK, zero, TrainOptions(seed=3, teachers=(str(teachers[0]),), teacher_weight=0.0, **small)
-    )
-    assert zero.read_bytes() == plain.read_bytes()
-    assert meta["teachers"] == [{"file": "teacher1.safetensors", "sha256": file_sha256(teachers[0])}]
-    one = tmp_path / "one.safetensors"
-    train_sentence_model(
-        EMOBANK, one, TrainOptions(seed=3, teachers=(str(teachers[0]),), teacher_weight=1.0, **small)
-    )
-    assert one.read_bytes() != plain.read_bytes()
+    train_sentence_model(EMOBANK, plain, small)
+    for weight, same in ((0.0, True), (1.0, False)):
+        out = tmp_path / f"w{weight}.safetensors"
+        train_sentence_model(
+            EMOBANK, out, replace(small, teachers=(str(teachers[0]),), teacher_weight=weight)
+        )
+        assert (out.read_bytes() == plain.read_bytes()) is same
     with pytest.raises(Exception, match="teacher artefact not found"):
         TrainOptions(teachers=(str(tmp_path / "missing.safetensors"),)).validate()
     with pytest.raises(Exception, match="teacher weight"):
@@ -159,7 +177,11 @@ def test_evaluate_command_on_emobank_test() -> None:
     result = CliRunner().invoke(lm_app, ["evaluate", "--emobank", str(EMOBANK), "--json"])
     assert result.exit_code == 0, result.output
     metrics = json.loads(result.output)
-    assert metrics["pearson_r"]["V"] >= 0.72
+    r = metrics["pearson_r"]
+    assert metrics["n"] == 1000
+    assert (
+        (r["V"], r["A"], r["D"]) >= (0.72, 0.0, 0.0) and r["A"] >= 0.53 and r["D"] >= 0.41
+    )  # the targets
 
 
 def test_correlation_loss_is_one_minus_the_batch_pearson_r() -> None:

@@ -40,11 +40,11 @@ def _fail(exc: VadError) -> typer.Exit:
     return typer.Exit(exc.exit_code)
 
 
-def _layers(text: str) -> tuple[int, ...]:
+def _numbers(text: str, what: str = "layer numbers") -> tuple[int, ...]:
     try:
         return tuple(int(part) for part in text.replace(",", " ").split())
     except ValueError:
-        raise typer.BadParameter(f"expected layer numbers like 0,1,2,3,4,5; got {text!r}") from None
+        raise typer.BadParameter(f"expected {what} like 0,1,2,3; got {text!r}") from None
 
 
 def _row(name: str, metrics: dict[str, Any]) -> str:
@@ -69,11 +69,19 @@ def train(
     correlation_weight: float = typer.Option(
         0.0, "--correlation-weight", min=0.0, help="Weight of the batch (1 - Pearson r) term added to MSE."
     ),
+    distil: bool = typer.Option(
+        True,
+        "--distil/--no-distil",
+        help="Train teachers (--teacher-seeds) and distil their mean into the model, as the shipped one.",
+    ),
+    teacher_seeds: str = typer.Option(
+        "0,1,2,3", "--teacher-seeds", help="Seeds of the teachers (kept beside --out, reused when intact)."
+    ),
     teachers: str = typer.Option(
-        "", "--teachers", help="Comma-separated artefacts to distil: their mean prediction joins the targets."
+        "", "--teachers", help="Comma-separated existing artefacts to distil instead of training teachers."
     ),
     teacher_weight: float = typer.Option(
-        0.5, "--teacher-weight", min=0.0, max=1.0, help="Target = (1 - w) gold + w teachers' mean."
+        0.5, "--teacher-weight", min=0.0, max=1.0, help="Train target = (1 - w) gold + w teachers' mean."
     ),
     seed: int = typer.Option(0, "--seed"),
     threads: int = typer.Option(
@@ -82,8 +90,12 @@ def train(
     force: bool = typer.Option(False, "--force", help="Overwrite an existing artefact."),
     as_json: bool = typer.Option(False, "--json", help="Print the artefact's metadata as JSON."),
 ) -> None:
-    """Fine-tune MiniLM (LoRA + linear head) on EmoBank train; report dev and test Pearson r."""
-    from lexicon.sentence_train import TrainOptions, TrainProgress, train_sentence_model
+    """Fine-tune MiniLM (LoRA + linear head) on EmoBank train; report dev and test Pearson r.
+
+    The defaults reproduce the shipped artefact: four teachers (seeds 0-3, about 9 min each on one
+    core), then the model trained on half gold, half the teachers' mean. --no-distil trains one model.
+    """
+    from lexicon.sentence_train import TrainOptions, TrainProgress, train_distilled, train_sentence_model
 
     def report(event: TrainProgress) -> None:
         if event.stage == "train":
@@ -105,16 +117,19 @@ def train(
             epochs=epochs,
             learning_rate=learning_rate,
             lora_rank=rank,
-            lora_layers=_layers(layers),
+            lora_layers=_numbers(layers),
             pooling=pooling,
-            pool_layers=_layers(pool_layers),
+            pool_layers=_numbers(pool_layers),
             correlation_weight=correlation_weight,
-            teachers=tuple(t.strip() for t in teachers.split(",") if t.strip()),
+            teachers=tuple(t.strip() for t in teachers.split(",") if t.strip()) if distil else (),
             teacher_weight=teacher_weight,
             seed=seed,
             threads=threads,
         )
-        meta = train_sentence_model(data, out, options, report=report)
+        if distil and not options.teachers:
+            meta = train_distilled(data, out, options, _numbers(teacher_seeds, "teacher seeds"), report)
+        else:
+            meta = train_sentence_model(data, out, options, report=report)
     except VadError as exc:
         raise _fail(exc) from None
     if as_json:
