@@ -40,6 +40,9 @@ def test_words_go_to_the_lexicon_and_sentences_to_the_sentence_model() -> None:
         (("say", "", "-o", "never.h5"), None, "empty"),
         (("say", "happy", "--robot", "roomba", "-o", "never.h5"), None, "roomba"),
         (("say", "happy", "-o", "motion.txt"), None, "motion.txt"),
+        (("lm", "train", "--teacher-seeds", "a,b", "-o", "m.safetensors"), None, "teacher seeds"),
+        (("lm", "train", "--teacher-seeds", "1,1", "-o", "m.safetensors"), None, "distinct"),
+        (("lm", "train", "--teachers", "gone.safetensors", "-o", "m.safetensors"), None, "gone.safetensors"),
     ],
 )
 def test_bad_language_input_is_one_line(
