@@ -43,6 +43,7 @@ def test_words_go_to_the_lexicon_and_sentences_to_the_sentence_model() -> None:
         (("lm", "train", "--teacher-seeds", "a,b", "-o", "m.safetensors"), None, "teacher seeds"),
         (("lm", "train", "--teacher-seeds", "1,1", "-o", "m.safetensors"), None, "distinct"),
         (("lm", "train", "--teachers", "gone.safetensors", "-o", "m.safetensors"), None, "gone.safetensors"),
+        (("lm", "train", "--no-distil", "--teachers", "t.safetensors", "-o", "m.h5"), None, "--no-distil"),
     ],
 )
 def test_bad_language_input_is_one_line(

@@ -10,7 +10,7 @@ from typing import Any
 
 import typer
 
-from vadcli.errors import OutputError, PreconditionError, VadError
+from vadcli.errors import InvalidOptionError, OutputError, PreconditionError, VadError
 
 lm_app = typer.Typer(
     help="The sentence-to-VAD language model: train it on EmoBank, evaluate it, compare with baselines.",
@@ -111,6 +111,8 @@ def train(
 
     try:
         data = _emobank(emobank)
+        if teachers.strip() and not distil:
+            raise InvalidOptionError("--teachers distils them; it cannot go with --no-distil")
         if out.exists() and not force:
             raise OutputError(f"{out} exists; pass --force to overwrite it")
         options = TrainOptions(
@@ -121,7 +123,7 @@ def train(
             pooling=pooling,
             pool_layers=_numbers(pool_layers),
             correlation_weight=correlation_weight,
-            teachers=tuple(t.strip() for t in teachers.split(",") if t.strip()) if distil else (),
+            teachers=tuple(t.strip() for t in teachers.split(",") if t.strip()),
             teacher_weight=teacher_weight,
             seed=seed,
             threads=threads,
