@@ -557,17 +557,9 @@ def train_sentence_model(
                 scheduler.step()
                 step += 1
                 running += float(loss.detach())
-                if count % 25 == 0 or count == len(batches):
-                    report(
-                        TrainProgress(
-                            "train",
-                            step=step,
-                            total_steps=total,
-                            epoch=epoch,
-                            loss=running / count,
-                            message="",
-                        )
-                    )
+                # Every step: the display decides how much of it to show.
+                mean_loss = running / count
+                report(TrainProgress("train", step=step, total_steps=total, epoch=epoch, loss=mean_loss))
             dev = regression_metrics(adapted.predict(cache, dev_rows), gold_z[dev_rows], std)
             history.append(
                 {

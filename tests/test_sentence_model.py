@@ -198,3 +198,53 @@ def test_correlation_loss_is_one_minus_the_batch_pearson_r() -> None:
     assert float(_correlation_loss(noisy, target)) == pytest.approx(expected, rel=1e-6)
     with pytest.raises(Exception, match="correlation weight"):
         TrainOptions(correlation_weight=-1.0).validate()
+
+
+def _training_events() -> list:
+    from lexicon.sentence_train import TrainProgress
+
+    metrics = {"pearson_r": {"V": 0.7, "A": 0.5, "D": 0.4}}
+    events = [TrainProgress("teach", message="teacher 1/2: training seed 0 into t0.safetensors")]
+    for teacher in range(2):
+        if teacher:
+            events.append(TrainProgress("teach", message="teacher 2/2: training seed 1 into t1.safetensors"))
+        caching = "caching frozen layers"
+        events += [TrainProgress("cache", step=s, total_steps=40, message=caching) for s in (20, 40)]
+        for epoch in (1, 2):
+            events += [
+                TrainProgress("train", step=s, total_steps=50, epoch=epoch, loss=1.0 / s)
+                for s in range(25 * epoch - 24, 25 * epoch + 1)
+            ]
+            events.append(TrainProgress("epoch", epoch=epoch, metrics=metrics))
+    return [*events, TrainProgress("done", message="wrote s.safetensors")]
+
+
+@pytest.mark.parametrize("terminal", [False, True])
+def test_training_display_prints_lines_in_a_log_and_bars_on_a_terminal(terminal: bool) -> None:
+    import io
+
+    from rich.console import Console
+
+    from vadcli.cli_lm import _TrainDisplay
+
+    buffer = io.StringIO()
+    display = _TrainDisplay(Console(file=buffer, force_terminal=terminal, width=100, highlight=False))
+    bars = 0
+    for event in _training_events():
+        before = display._progress
+        display(event)
+        bars += display._progress is not None and display._progress is not before
+    display.close()
+    text = buffer.getvalue()
+    assert text.count("epoch 1: dev r V 0.700 A 0.500 D 0.400") == 2
+    assert "teacher 2/2: training seed 1" in text and "wrote s.safetensors" in text
+    if terminal:
+        # One bar per caching pass and per epoch (an epoch's dev line closes the bar), none left open.
+        assert bars == 2 * (1 + 2) and display._progress is None
+        assert "step 25/50" not in text
+    else:
+        assert bars == 0
+        steps = [line.strip() for line in text.splitlines() if line.strip().startswith("step ")]
+        # A log gets every 25th step and the last, not every step.
+        assert steps == [f"step {s}/50  epoch {1 + (s > 25)}  loss {1 / s:.4f}" for s in (25, 50)] * 2
+        assert text.count("caching frozen layers") == 2  # once a pass, not once per report

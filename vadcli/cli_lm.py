@@ -6,11 +6,14 @@ import json
 import os
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import typer
 
 from vadcli.errors import InvalidOptionError, OutputError, PreconditionError, VadError
+
+if TYPE_CHECKING:
+    from lexicon.sentence_train import TrainProgress
 
 lm_app = typer.Typer(
     help="The sentence-to-VAD language model: train it on EmoBank, evaluate it, compare with baselines.",
@@ -50,6 +53,78 @@ def _numbers(text: str, what: str = "layer numbers") -> tuple[int, ...]:
 def _row(name: str, metrics: dict[str, Any]) -> str:
     r = metrics["pearson_r"]
     return f"{name:<34} {r['V']:>6.3f} {r['A']:>6.3f} {r['D']:>6.3f} {metrics['mean_r']:>6.3f}"
+
+
+class _TrainDisplay:
+    """Training events on stderr: on a terminal, a progress bar (steps, loss, elapsed, ETA) for each
+    caching and training pass; otherwise plain lines (every 25 steps), which read well in a log."""
+
+    def __init__(self, console: Any = None) -> None:
+        from rich.console import Console
+
+        self.console = console if console is not None else Console(stderr=True, highlight=False)
+        self.live = self.console.is_terminal
+        self._progress: Any = None
+        self._task: Any = None
+        self._key: tuple[str, int] | None = None
+        self._last_step = 0
+
+    def __call__(self, event: TrainProgress) -> None:
+        if event.stage in ("cache", "train"):
+            self._step(event)
+            return
+        self.close()
+        if event.stage == "epoch":
+            r = event.metrics["pearson_r"]
+            self.console.print(f"epoch {event.epoch}: dev r V {r['V']:.3f} A {r['A']:.3f} D {r['D']:.3f}")
+        elif event.message:
+            self.console.print(event.message)
+
+    def _step(self, event: TrainProgress) -> None:
+        key = (event.stage, event.total_steps)
+        new_pass = key != self._key or event.step < self._last_step
+        self._last_step = event.step
+        label = "caching" if event.stage == "cache" else f"epoch {event.epoch}"
+        if event.loss is not None:
+            label += f"  loss {event.loss:.4f}"
+        if not self.live:
+            if event.stage == "train" and (event.step % 25 == 0 or event.step == event.total_steps):
+                self.console.print(f"  step {event.step}/{event.total_steps}  {label}")
+            elif new_pass:
+                self.console.print(event.message or "caching")
+            self._key = key
+            return
+        if new_pass:
+            from rich.progress import (
+                BarColumn,
+                MofNCompleteColumn,
+                Progress,
+                TextColumn,
+                TimeElapsedColumn,
+                TimeRemainingColumn,
+            )
+
+            self.close()
+            self._progress = Progress(
+                TextColumn("{task.description}"),
+                BarColumn(),
+                MofNCompleteColumn(),
+                TimeElapsedColumn(),
+                TextColumn("eta"),
+                TimeRemainingColumn(),
+                console=self.console,
+                transient=True,
+            )
+            self._progress.start()
+            self._task = self._progress.add_task(label, total=event.total_steps)
+            self._key = key
+        self._progress.update(self._task, completed=event.step, description=label)
+
+    def close(self) -> None:
+        if self._progress is not None:
+            self._progress.stop()
+        self._progress = None
+        self._key = None
 
 
 @lm_app.command("train")
@@ -95,19 +170,9 @@ def train(
     The defaults reproduce the shipped artefact: four teachers (seeds 0-3, about 9 min each on one
     core), then the model trained on half gold, half the teachers' mean. --no-distil trains one model.
     """
-    from lexicon.sentence_train import TrainOptions, TrainProgress, train_distilled, train_sentence_model
+    from lexicon.sentence_train import TrainOptions, train_distilled, train_sentence_model
 
-    def report(event: TrainProgress) -> None:
-        if event.stage == "train":
-            typer.echo(
-                f"  step {event.step}/{event.total_steps}  epoch {event.epoch}  loss {event.loss:.4f}",
-                err=True,
-            )
-        elif event.stage == "epoch":
-            r = event.metrics["pearson_r"]
-            typer.echo(f"epoch {event.epoch}: dev r V {r['V']:.3f} A {r['A']:.3f} D {r['D']:.3f}", err=True)
-        elif event.message:
-            typer.echo(event.message, err=True)
+    report = _TrainDisplay()
 
     try:
         data = _emobank(emobank)
@@ -134,6 +199,8 @@ def train(
             meta = train_sentence_model(data, out, options, report=report)
     except VadError as exc:
         raise _fail(exc) from None
+    finally:
+        report.close()
     if as_json:
         typer.echo(json.dumps(meta, indent=2))
         return
