@@ -247,4 +247,4 @@ def test_training_display_prints_lines_in_a_log_and_bars_on_a_terminal(terminal:
         steps = [line.strip() for line in text.splitlines() if line.strip().startswith("step ")]
         # A log gets every 25th step and the last, not every step.
         assert steps == [f"step {s}/50  epoch {1 + (s > 25)}  loss {1 / s:.4f}" for s in (25, 50)] * 2
-        assert text.count("caching frozen layers") == 2  # once a pass, not once per report
+        assert text.count("caching") == text.count("caching frozen layers") == 2  # once a pass

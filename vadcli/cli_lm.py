@@ -90,31 +90,15 @@ class _TrainDisplay:
         if not self.live:
             if event.stage == "train" and (event.step % 25 == 0 or event.step == event.total_steps):
                 self.console.print(f"  step {event.step}/{event.total_steps}  {label}")
-            elif new_pass:
+            elif event.stage == "cache" and new_pass:
                 self.console.print(event.message or "caching")
             self._key = key
             return
         if new_pass:
-            from rich.progress import (
-                BarColumn,
-                MofNCompleteColumn,
-                Progress,
-                TextColumn,
-                TimeElapsedColumn,
-                TimeRemainingColumn,
-            )
+            from vadcli.console import progress_bar
 
             self.close()
-            self._progress = Progress(
-                TextColumn("{task.description}"),
-                BarColumn(),
-                MofNCompleteColumn(),
-                TimeElapsedColumn(),
-                TextColumn("eta"),
-                TimeRemainingColumn(),
-                console=self.console,
-                transient=True,
-            )
+            self._progress = progress_bar(self.console)
             self._progress.start()
             self._task = self._progress.add_task(label, total=event.total_steps)
             self._key = key

@@ -88,26 +88,33 @@ class RichReporter:
 
     @contextmanager
     def progress(self, description: str, total: float) -> Iterator[ProgressTask]:
-        from rich.progress import (
-            BarColumn,
-            MofNCompleteColumn,
-            Progress,
-            TextColumn,
-            TimeElapsedColumn,
-            TimeRemainingColumn,
-        )
-
         if self.quiet or not self.console.is_terminal:
             yield _NullTask()
             return
-        columns = (
-            TextColumn("{task.description}"),
-            BarColumn(),
-            MofNCompleteColumn(),
-            TimeElapsedColumn(),
-            TextColumn("eta"),
-            TimeRemainingColumn(),
-        )
-        with Progress(*columns, console=self.console, transient=True) as progress:
+        with progress_bar(self.console) as progress:
             task_id = progress.add_task(description, total=total)
             yield _RichTask(progress, task_id)
+
+
+def progress_bar(console: Any) -> Any:
+    """vad's rich progress display on ``console``: description, bar, count, elapsed time and ETA;
+    transient (it disappears when stopped). Use it as a context manager or start()/stop() it."""
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    return Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        TextColumn("eta"),
+        TimeRemainingColumn(),
+        console=console,
+        transient=True,
+    )

@@ -4,44 +4,33 @@ from __future__ import annotations
 
 import csv
 import json
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 
 from vadcli.atomic import replacing
-from vadcli.errors import InvalidOptionError, OutputError
+from vadcli.errors import InvalidOptionError
 from vadcli.types import Trajectory
 
 
 def write_gif_for(robot: str, trajectory: Trajectory, path: Path, *, caption: str | None = None) -> None:
-    try:
-        if robot == "vacuumbot":
-            from vadcli.render.vacuumbot import write_gif
-
-            write_gif(trajectory, path, caption=caption)
-        elif robot == "cassie":
-            from vadcli.render.cassie import write_gif as write_cassie_gif  # type: ignore[import-not-found]
-
-            write_cassie_gif(trajectory, path, caption=caption)
-        else:
-            raise InvalidOptionError(f"no renderer for robot {robot!r}")
-    except OSError as error:
-        raise OutputError(f"{path}: cannot write ({error.strerror or error})") from None
+    """The robot's animated GIF of ``trajectory``."""
+    _renderer(robot, "write_gif")(trajectory, path, caption=caption)
 
 
 def write_strip_for(robot: str, trajectory: Trajectory, path: Path, *, caption: str | None = None) -> None:
-    try:
-        if robot == "vacuumbot":
-            from vadcli.render.vacuumbot import write_strip
+    """The robot's PNG strip of frames of ``trajectory``."""
+    _renderer(robot, "write_strip")(trajectory, path, caption=caption)
 
-            write_strip(trajectory, path, caption=caption)
-        elif robot == "cassie":
-            from vadcli.render.cassie import write_strip as write_cassie_strip  # type: ignore[import-not-found]
 
-            write_cassie_strip(trajectory, path, caption=caption)
-        else:
-            raise InvalidOptionError(f"no renderer for robot {robot!r}")
-    except OSError as error:
-        raise OutputError(f"{path}: cannot write ({error.strerror or error})") from None
+def _renderer(robot: str, name: str) -> Callable[..., object]:
+    if robot == "vacuumbot":
+        from vadcli.render import vacuumbot as module
+    elif robot == "cassie":
+        from vadcli.render import cassie as module  # type: ignore[no-redef]
+    else:
+        raise InvalidOptionError(f"no renderer for robot {robot!r}")
+    function: Callable[..., object] = getattr(module, name)
+    return function
 
 
 def write_waypoints_csv(
