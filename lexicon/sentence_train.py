@@ -216,6 +216,8 @@ class TrainOptions:
             if isinstance(value, tuple):
                 data[key] = list(value)
         data["teachers"] = [Path(t).name for t in self.teachers]  # where they were is this machine's business
+        if not self.teachers:
+            del data["teacher_weight"]  # meaningless without teachers (and teachers must not depend on it)
         return data
 
 
@@ -473,11 +475,7 @@ def train_sentence_model(
     options = options or TrainOptions()
     options.validate()
     report = report or _noop
-    out_path = Path(out_path)
-    if out_path.suffix != ".safetensors":
-        raise InvalidOptionError(f"the artefact must be a .safetensors file, got {out_path}")
-    if not out_path.parent.is_dir():
-        raise OutputError(f"output folder does not exist: {out_path.parent}")
+    out_path = check_artefact_path(out_path)
     started = time.perf_counter()
     data = read_emobank(Path(emobank_csv))
     mean, std = data.train_stats()
@@ -497,7 +495,7 @@ def train_sentence_model(
         teacher_info: list[dict[str, Any]] = []
         if options.teachers:
             teacher_z, teacher_info = _teacher_predictions(
-                options.teachers, [data.texts[i] for i in train_rows], options.threads, report
+                options.teachers, [data.texts[i] for i in train_rows], options.threads, report, (mean, std)
             )
             w = options.teacher_weight
             targets_z = gold_z.copy()
@@ -644,6 +642,23 @@ DEFAULT_TEACHER_SEEDS = (0, 1, 2, 3)
 """Seeds of the teachers the shipped model was distilled from."""
 
 
+def check_artefact_path(out_path: Path) -> Path:
+    """``out_path`` if an artefact can be written there (a .safetensors file in an existing folder)."""
+    out_path = Path(out_path)
+    if out_path.suffix != ".safetensors":
+        raise InvalidOptionError(f"the artefact must be a .safetensors file, got {out_path}")
+    if not out_path.parent.is_dir():
+        raise OutputError(f"output folder does not exist: {out_path.parent}")
+    return out_path
+
+
+def check_teacher_seeds(seeds: Sequence[int]) -> None:
+    if not seeds:
+        raise InvalidOptionError("distillation needs at least one teacher seed")
+    if len(set(seeds)) != len(seeds):
+        raise InvalidOptionError(f"teacher seeds must be distinct, got {list(seeds)}")
+
+
 def teacher_path(out_path: Path, seed: int) -> Path:
     """Where :func:`train_distilled` keeps the teacher of ``seed``: beside the student."""
     out_path = Path(out_path)
@@ -665,15 +680,14 @@ def train_distilled(
     """
     options = options or TrainOptions()
     report = report or _noop
-    if not teacher_seeds:
-        raise InvalidOptionError("distillation needs at least one teacher seed")
-    if len(set(teacher_seeds)) != len(teacher_seeds):
-        raise InvalidOptionError(f"teacher seeds must be distinct, got {list(teacher_seeds)}")
+    check_teacher_seeds(teacher_seeds)
+    check_artefact_path(out_path)
+    data_sha256 = read_emobank(Path(emobank_csv)).sha256
     teachers = []
     for count, seed in enumerate(teacher_seeds, start=1):
         path = teacher_path(out_path, seed)
         teacher_options = replace(options, teachers=(), seed=seed)
-        if _trained_with(path, teacher_options):
+        if _trained_with(path, teacher_options, data_sha256):
             report(TrainProgress("teach", message=f"teacher {count}/{len(teacher_seeds)}: reusing {path}"))
         else:
             report(
@@ -684,12 +698,13 @@ def train_distilled(
     return train_sentence_model(emobank_csv, out_path, replace(options, teachers=tuple(teachers)), report)
 
 
-def _trained_with(path: Path, options: TrainOptions) -> bool:
-    """Whether ``path`` is an intact artefact that was trained with exactly ``options``."""
+def _trained_with(path: Path, options: TrainOptions, data_sha256: str) -> bool:
+    """Whether ``path`` is an intact artefact trained with exactly ``options`` on the same EmoBank."""
     try:
         meta = json.loads(meta_path_for(path).read_text(encoding="utf-8"))
         return bool(
             meta.get("options") == options.to_json()
+            and meta.get("data", {}).get("sha256") == data_sha256
             and meta.get("artefact_sha256") == file_sha256(path)
             and "metrics" in meta
         )
@@ -698,14 +713,28 @@ def _trained_with(path: Path, options: TrainOptions) -> bool:
 
 
 def _teacher_predictions(
-    teachers: Sequence[str], texts: Sequence[str], threads: int | None, report: ProgressCallback
+    teachers: Sequence[str],
+    texts: Sequence[str],
+    threads: int | None,
+    report: ProgressCallback,
+    scale: tuple[FloatArray, FloatArray] | None = None,
 ) -> tuple[FloatArray, list[dict[str, Any]]]:
-    """The teachers' mean z-scale prediction on ``texts`` and a record of who they were."""
+    """The teachers' mean z-scale prediction on ``texts`` and a record of who they were.
+
+    With ``scale`` (the train mean and std of the data being trained on), a teacher whose z scale
+    came from other data is refused: its z-scores would mean something else."""
     predictions = []
     info = []
     for index, teacher in enumerate(teachers, start=1):
         report(TrainProgress("teach", message=f"teacher {index}/{len(teachers)}: predicting the train split"))
         model = build_sentence_model(Path(teacher))
+        if scale is not None and not (
+            np.allclose(model.config.train_mean, scale[0], rtol=0, atol=1e-9)
+            and np.allclose(model.config.train_std, scale[1], rtol=0, atol=1e-9)
+        ):
+            raise InvalidOptionError(
+                f"teacher {teacher} was trained on other data (its train mean/std differ from this EmoBank's)"
+            )
         with torch_threads(threads):
             predictions.append(model.predict_z(texts, batch_size=64))
         info.append({"file": Path(teacher).name, "sha256": file_sha256(Path(teacher))})

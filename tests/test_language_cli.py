@@ -32,6 +32,9 @@ def test_words_go_to_the_lexicon_and_sentences_to_the_sentence_model() -> None:
     assert all(-1.0 < x < 1.0 for x in furious["vad"])
 
 
+NO_DATA = ("--emobank", "nowhere.csv", "-o", "m.safetensors")
+
+
 @pytest.mark.parametrize(
     ("args", "stdin", "fragment"),
     [
@@ -40,10 +43,14 @@ def test_words_go_to_the_lexicon_and_sentences_to_the_sentence_model() -> None:
         (("say", "", "-o", "never.h5"), None, "empty"),
         (("say", "happy", "--robot", "roomba", "-o", "never.h5"), None, "roomba"),
         (("say", "happy", "-o", "motion.txt"), None, "motion.txt"),
-        (("lm", "train", "--teacher-seeds", "a,b", "-o", "m.safetensors"), None, "teacher seeds"),
-        (("lm", "train", "--teacher-seeds", "1,1", "-o", "m.safetensors"), None, "distinct"),
-        (("lm", "train", "--teachers", "gone.safetensors", "-o", "m.safetensors"), None, "gone.safetensors"),
-        (("lm", "train", "--no-distil", "--teachers", "t.safetensors", "-o", "m.h5"), None, "--no-distil"),
+        # Option mistakes are found before EmoBank is read (the path given here does not exist).
+        (("lm", "train", *NO_DATA, "--teacher-seeds", "a,b"), None, "teacher seeds"),
+        (("lm", "train", *NO_DATA, "--teacher-seeds", "1,1"), None, "distinct"),
+        (("lm", "train", *NO_DATA, "--teachers", "gone.safetensors"), None, "gone.safetensors"),
+        (("lm", "train", *NO_DATA, "--no-distil", "--teachers", "t.safetensors"), None, "--no-distil"),
+        (("lm", "train", *NO_DATA, "--no-distil", "--teacher-weight", "0.3"), None, "--no-distil"),
+        (("lm", "train", *NO_DATA, "--teachers", "t.safetensors", "--teacher-seeds", "1"), None, "not both"),
+        (("lm", "train", "--emobank", "nowhere.csv", "-o", "m.h5"), None, ".safetensors"),
     ],
 )
 def test_bad_language_input_is_one_line(

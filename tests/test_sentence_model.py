@@ -160,6 +160,21 @@ def test_distillation_trains_teachers_reuses_them_and_mixes_their_mean_into_the_
             EMOBANK, out, replace(small, teachers=(str(teachers[0]),), teacher_weight=weight)
         )
         assert (out.read_bytes() == plain.read_bytes()) is same
+    # Other data (one train rating changed): the teachers are retrained, not reused, and a teacher
+    # made on other data is refused as a teacher here, since its z-scores mean something else.
+    lines = EMOBANK.read_text(encoding="utf-8").splitlines(keepends=True)
+    row = next(i for i, line in enumerate(lines) if ",train," in line)
+    fields = lines[row].split(",")
+    fields[2] = "1.0" if fields[2] != "1.0" else "5.0"
+    other = tmp_path / "other.csv"
+    other.write_text("".join([*lines[:row], ",".join(fields), *lines[row + 1 :]]), encoding="utf-8")
+    messages.clear()
+    train_distilled(other, student, small, (1, 2), report=lambda e: messages.append(e.message))
+    assert sum("training seed" in m for m in messages) == 2 and not any("reusing" in m for m in messages)
+    with pytest.raises(Exception, match="trained on other data"):
+        train_sentence_model(
+            EMOBANK, tmp_path / "mixed.safetensors", replace(small, teachers=(str(teachers[0]),))
+        )
     with pytest.raises(Exception, match="teacher artefact not found"):
         TrainOptions(teachers=(str(tmp_path / "missing.safetensors"),)).validate()
     with pytest.raises(Exception, match="teacher weight"):
@@ -204,7 +219,7 @@ def _training_events() -> list:
     from lexicon.sentence_train import TrainProgress
 
     metrics = {"pearson_r": {"V": 0.7, "A": 0.5, "D": 0.4}}
-    events = [TrainProgress("teach", message="teacher 1/2: training seed 0 into t0.safetensors")]
+    events = [TrainProgress("teach", message="teacher 1/2: training seed 0 into /tmp/[bold]t0.safetensors")]
     for teacher in range(2):
         if teacher:
             events.append(TrainProgress("teach", message="teacher 2/2: training seed 1 into t1.safetensors"))
@@ -223,12 +238,10 @@ def _training_events() -> list:
 def test_training_display_prints_lines_in_a_log_and_bars_on_a_terminal(terminal: bool) -> None:
     import io
 
-    from rich.console import Console
-
     from vadcli.cli_lm import _TrainDisplay
 
     buffer = io.StringIO()
-    display = _TrainDisplay(Console(file=buffer, force_terminal=terminal, width=100, highlight=False))
+    display = _TrainDisplay(file=buffer, force_terminal=terminal, width=40)
     bars = 0
     for event in _training_events():
         before = display._progress
@@ -238,9 +251,11 @@ def test_training_display_prints_lines_in_a_log_and_bars_on_a_terminal(terminal:
     text = buffer.getvalue()
     assert text.count("epoch 1: dev r V 0.700 A 0.500 D 0.400") == 2
     assert "teacher 2/2: training seed 1" in text and "wrote s.safetensors" in text
+    # Printed as they are: no rich markup, no wrapping at the console's width (40 here).
+    assert "teacher 1/2: training seed 0 into /tmp/[bold]t0.safetensors" in text
     if terminal:
-        # One bar per caching pass and per epoch (an epoch's dev line closes the bar), none left open.
-        assert bars == 2 * (1 + 2) and display._progress is None
+        # One bar per caching pass and per training pass (epochs print above it), none left open.
+        assert bars == 2 * (1 + 1) and display._progress is None
         assert "step 25/50" not in text
     else:
         assert bars == 0

@@ -57,12 +57,24 @@ def _row(name: str, metrics: dict[str, Any]) -> str:
 
 class _TrainDisplay:
     """Training events on stderr: on a terminal, a progress bar (steps, loss, elapsed, ETA) for each
-    caching and training pass; otherwise plain lines (every 25 steps), which read well in a log."""
+    caching and training pass, with each epoch's dev r printed above it; otherwise plain lines (every
+    25th step), which read well in a log. Text is printed as it is (no rich markup, no wrapping)."""
 
-    def __init__(self, console: Any = None) -> None:
+    def __init__(
+        self, file: Any = None, force_terminal: bool | None = None, width: int | None = None
+    ) -> None:
         from rich.console import Console
 
-        self.console = console if console is not None else Console(stderr=True, highlight=False)
+        self.console = Console(
+            file=file,
+            stderr=file is None,
+            force_terminal=force_terminal,
+            width=width,
+            highlight=False,
+            markup=False,
+            soft_wrap=True,
+            emoji=False,
+        )
         self.live = self.console.is_terminal
         self._progress: Any = None
         self._task: Any = None
@@ -73,11 +85,12 @@ class _TrainDisplay:
         if event.stage in ("cache", "train"):
             self._step(event)
             return
-        self.close()
-        if event.stage == "epoch":
+        if event.stage == "epoch":  # above the bar, which goes on for the whole training pass
             r = event.metrics["pearson_r"]
             self.console.print(f"epoch {event.epoch}: dev r V {r['V']:.3f} A {r['A']:.3f} D {r['D']:.3f}")
-        elif event.message:
+            return
+        self.close()
+        if event.message:
             self.console.print(event.message)
 
     def _step(self, event: TrainProgress) -> None:
@@ -133,14 +146,18 @@ def train(
         "--distil/--no-distil",
         help="Train teachers (--teacher-seeds) and distil their mean into the model, as the shipped one.",
     ),
-    teacher_seeds: str = typer.Option(
-        "0,1,2,3", "--teacher-seeds", help="Seeds of the teachers (kept beside --out, reused when intact)."
+    teacher_seeds: str | None = typer.Option(
+        None, "--teacher-seeds", help="Seeds of the teachers, default 0,1,2,3 (kept beside --out, reused)."
     ),
     teachers: str = typer.Option(
         "", "--teachers", help="Comma-separated existing artefacts to distil instead of training teachers."
     ),
-    teacher_weight: float = typer.Option(
-        0.5, "--teacher-weight", min=0.0, max=1.0, help="Train target = (1 - w) gold + w teachers' mean."
+    teacher_weight: float | None = typer.Option(
+        None,
+        "--teacher-weight",
+        min=0.0,
+        max=1.0,
+        help="Train target = (1 - w) gold + w teachers' mean [0.5].",
     ),
     seed: int = typer.Option(0, "--seed"),
     threads: int = typer.Option(
@@ -151,17 +168,30 @@ def train(
 ) -> None:
     """Fine-tune MiniLM (LoRA + linear head) on EmoBank train; report dev and test Pearson r.
 
-    The defaults reproduce the shipped artefact: four teachers (seeds 0-3, about 9 min each on one
-    core), then the model trained on half gold, half the teachers' mean. --no-distil trains one model.
+    The defaults reproduce the shipped artefact: four teachers (seeds 0-3, about 9-10 min each on one
+    core), then the model trained on half gold, half the teachers' mean: about 50 min in all.
+    --no-distil trains one model (about 9 min).
     """
-    from lexicon.sentence_train import TrainOptions, train_distilled, train_sentence_model
+    from lexicon.sentence_train import (
+        DEFAULT_TEACHER_SEEDS,
+        TrainOptions,
+        check_artefact_path,
+        check_teacher_seeds,
+        train_distilled,
+        train_sentence_model,
+    )
 
     report = _TrainDisplay()
-
+    teacher_files = tuple(t.strip() for t in teachers.split(",") if t.strip())
     try:
-        data = _emobank(emobank)
-        if teachers.strip() and not distil:
-            raise InvalidOptionError("--teachers distils them; it cannot go with --no-distil")
+        # Everything that needs no data is checked first: a mistake costs nothing.
+        if not distil and (teacher_files or teacher_seeds is not None or teacher_weight is not None):
+            raise InvalidOptionError(
+                "--teachers, --teacher-seeds and --teacher-weight need distillation; drop --no-distil"
+            )
+        if teacher_files and teacher_seeds is not None:
+            raise InvalidOptionError("give --teachers or --teacher-seeds, not both")
+        seeds = DEFAULT_TEACHER_SEEDS if teacher_seeds is None else _numbers(teacher_seeds, "teacher seeds")
         if out.exists() and not force:
             raise OutputError(f"{out} exists; pass --force to overwrite it")
         options = TrainOptions(
@@ -172,15 +202,23 @@ def train(
             pooling=pooling,
             pool_layers=_numbers(pool_layers),
             correlation_weight=correlation_weight,
-            teachers=tuple(t.strip() for t in teachers.split(",") if t.strip()),
-            teacher_weight=teacher_weight,
+            teachers=teacher_files,
+            teacher_weight=TrainOptions.teacher_weight if teacher_weight is None else teacher_weight,
             seed=seed,
             threads=threads,
         )
-        if distil and not options.teachers:
-            meta = train_distilled(data, out, options, _numbers(teacher_seeds, "teacher seeds"), report)
+        options.validate()
+        if distil and not teacher_files:
+            check_teacher_seeds(seeds)
+            check_artefact_path(out)
+            data = _emobank(emobank)
+            report.console.print(
+                f"training {len(seeds)} teachers, then the model distilled from them "
+                "(about 10 min each on one core; --no-distil trains one model)"
+            )
+            meta = train_distilled(data, out, options, seeds, report)
         else:
-            meta = train_sentence_model(data, out, options, report=report)
+            meta = train_sentence_model(_emobank(emobank), out, options, report=report)
     except VadError as exc:
         raise _fail(exc) from None
     finally:
