@@ -41,6 +41,7 @@ from lexicon.sentence import (
     pool_hidden,
     torch_threads,
 )
+from vadcli.atomic import replacing
 from vadcli.errors import InvalidInputError, InvalidOptionError, OutputError, PreconditionError
 
 if TYPE_CHECKING:
@@ -765,18 +766,13 @@ def _bucketed_batches(
 def _write_artefact(path: Path, tensors: dict[str, npt.NDArray[np.float32]]) -> None:
     from safetensors.numpy import save_file
 
-    try:
-        save_file(tensors, str(path), metadata={"format": ARTEFACT_FORMAT})
-        path.chmod(0o644)
-    except OSError as exc:
-        raise OutputError(f"cannot write {path}: {exc}") from None
+    with replacing(path) as temporary:
+        save_file(tensors, str(temporary), metadata={"format": ARTEFACT_FORMAT})
 
 
 def _write_meta(path: Path, meta: dict[str, Any]) -> None:
-    try:
-        meta_path_for(path).write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
-    except OSError as exc:
-        raise OutputError(f"cannot write {meta_path_for(path)}: {exc}") from None
+    with replacing(meta_path_for(path)) as temporary:
+        temporary.write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
 
 
 # -- evaluation -------------------------------------------------------------------------------------

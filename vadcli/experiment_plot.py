@@ -11,7 +11,8 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
-from vadcli.errors import OutputError, PreconditionError
+from vadcli.atomic import replacing
+from vadcli.errors import PreconditionError
 
 METHOD_LABELS = {"ours": "Ours", "sep": "SEP", "sep-all": "SEP-ALL"}
 METHOD_COLOURS = {"ours": "#1f77b4", "sep": "#d62728", "sep-all": "#2ca02c"}
@@ -83,8 +84,6 @@ def draw_figure(
     seeds = "/".join(str(s) for s in sorted(seeds_seen))
     figure.suptitle(title or f"Simulated human: mean ± standard error over {seeds} seeds")
     target = Path(path)
-    try:
-        figure.savefig(target, dpi=dpi)
-    except OSError as error:
-        raise OutputError(f"{target}: cannot write the figure ({error.strerror or error})") from None
+    with replacing(target) as temporary:  # the format comes from the target's suffix, not the temp file's
+        figure.savefig(temporary, dpi=dpi, format=target.suffix[1:].lower() or "png")
     return target
