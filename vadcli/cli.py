@@ -653,7 +653,6 @@ def _errors() -> Iterator[None]:
 def _click_exceptions() -> tuple[Any, ...]:
     """Click's exception modules: typer >= 0.29 bundles its own copy of click, older ones use click."""
     import importlib
-    import importlib.util
 
     names = ("typer._click.exceptions", "typer.exceptions", "click.exceptions")
     return tuple(importlib.import_module(n) for n in names if _module_exists(n))

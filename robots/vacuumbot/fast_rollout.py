@@ -14,7 +14,6 @@ recorded in the forward pass and the adjoint follows the same branches.
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -24,13 +23,12 @@ from robots.vacuumbot import native
 from robots.vacuumbot.model import (
     CONTROL_SCALE,
     FLOOR_TOLERANCE,
+    MAX_FLOOR_ANGLE,
     MIN_FLOOR_ANGLE,
     STATE_HIGH,
     STATE_LOW,
     VacuumBotParameters,
 )
-
-MAX_FLOOR_ANGLE = math.pi - MIN_FLOOR_ANGLE
 
 
 def _forward(
@@ -198,17 +196,10 @@ class _Rollout(torch.autograd.Function):
             if with_probe:
                 cotangents[1, :, -1] = probe.final_cotangent
             stacked_controls, stacked_dt = native.backward(cotangents, states, c, d, act, parameters)
+            grad_controls, grad_dt = stacked_controls[0], stacked_dt[0]
             if with_probe:
                 probe.controls_gradient, probe.dt_gradient = stacked_controls[1], stacked_dt[1]
-            return (
-                None,
-                torch.from_numpy(stacked_controls[0]),
-                torch.from_numpy(stacked_dt[0]),
-                None,
-                None,
-                None,
-            )
-        if probe is None or probe.final_cotangent is None:
+        elif probe is None or probe.final_cotangent is None:
             grad_controls, grad_dt = _backward(grad, states, c, d, act, tape, parameters)
         else:
             extra = np.zeros_like(grad)

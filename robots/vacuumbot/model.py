@@ -42,6 +42,8 @@ ARM_PIVOT_HEIGHT = 70.0
 """Height of the arm's pivot above the cart's base (px)."""
 MIN_FLOOR_ANGLE = math.asin(ARM_PIVOT_HEIGHT / ARM_LENGTH)
 """Smallest arm angle from horizontal at which the arm still reaches the floor (0.589 rad)."""
+MAX_FLOOR_ANGLE = math.pi - MIN_FLOOR_ANGLE
+"""Largest such angle (arm pointing back): the arm spring acts outside [MIN, MAX]."""
 CLAIM_RADIUS = 20.0
 """Success: the arm tip is within this L1 distance (px) of the dust on the floor."""
 STATE_LOW = np.array([-72.0, 0.01, -9.25, -300.0, -10.0, -300.0])
@@ -177,8 +179,7 @@ class VacuumBot:
             on_floor = y.abs() <= FLOOR_TOLERANCE
             airborne = y > FLOOR_TOLERANCE
             spring = p.arm_spring * (
-                (MIN_FLOOR_ANGLE - theta).clamp(min=0.0)
-                - (theta - (math.pi - MIN_FLOOR_ANGLE)).clamp(min=0.0)
+                (MIN_FLOOR_ANGLE - theta).clamp(min=0.0) - (theta - MAX_FLOOR_ANGLE).clamp(min=0.0)
             )
             thrust = torch.where(on_floor | (y < 0), accel[:, 2], torch.zeros_like(y))
             new_dx = dx + accel[:, 0] * dt

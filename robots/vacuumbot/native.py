@@ -17,6 +17,7 @@ import numpy as np
 from robots.vacuumbot.model import (
     CONTROL_SCALE,
     FLOOR_TOLERANCE,
+    MAX_FLOOR_ANGLE,
     MIN_FLOOR_ANGLE,
     STATE_HIGH,
     STATE_LOW,
@@ -67,7 +68,7 @@ def _params(p: VacuumBotParameters) -> np.ndarray:
     """The kernel's constant block (see _rollout.c), built once per parameter set; read-only."""
     block = np.concatenate(
         [
-            [p.arm_spring, p.gravity, p.friction, FLOOR_TOLERANCE, MIN_FLOOR_ANGLE, np.pi - MIN_FLOOR_ANGLE],
+            [p.arm_spring, p.gravity, p.friction, FLOOR_TOLERANCE, MIN_FLOOR_ANGLE, MAX_FLOOR_ANGLE],
             CONTROL_SCALE,
             STATE_LOW,
             STATE_HIGH,

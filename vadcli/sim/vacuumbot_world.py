@@ -69,6 +69,7 @@ from robots.vacuumbot.model import (
     CLAIM_RADIUS,
     CONTROL_SCALE,
     FLOOR_TOLERANCE,
+    MAX_FLOOR_ANGLE,
     MIN_FLOOR_ANGLE,
     STATE_HIGH,
     STATE_LOW,
@@ -190,8 +191,8 @@ def _hermite(
 def _arm_spring(theta: float) -> float:
     if theta < MIN_FLOOR_ANGLE:
         return ARM_SPRING * (MIN_FLOOR_ANGLE - theta)
-    if theta > math.pi - MIN_FLOOR_ANGLE:
-        return -ARM_SPRING * (theta - (math.pi - MIN_FLOOR_ANGLE))
+    if theta > MAX_FLOOR_ANGLE:
+        return -ARM_SPRING * (theta - MAX_FLOOR_ANGLE)
     return 0.0
 
 
