@@ -208,9 +208,9 @@ def train(
             threads=threads,
         )
         options.validate()
+        check_artefact_path(out)
         if distil and not teacher_files:
             check_teacher_seeds(seeds)
-            check_artefact_path(out)
             data = _emobank(emobank)
             report.console.print(
                 f"training {len(seeds)} teachers, then the model distilled from them "
