@@ -34,9 +34,9 @@ def main(argv: list[str] | None = None) -> None:
 
     import torch
 
-    from robots import load_robot
     from vadcli.commands import say
     from vadcli.exports import write_gif_for, write_strip_for
+    from vadcli.registry import load_robot
     from vadcli.sim.vacuumbot_world import execute
 
     torch.set_num_threads(1)

@@ -6,6 +6,7 @@ from dataclasses import replace
 
 from robots.vacuumbot import VacuumBot
 from vadcli.commands import label, query, train
+from vadcli.planning import PlanSettings
 from vadcli.session.model import Label, Session, StoredTrajectory
 from vadcli.types import VAD
 
@@ -38,7 +39,9 @@ def teach(rounds: int, batch: int, seed: int = 0, **plan: int) -> tuple[list[Ses
     model = None
     trained = None
     for r in range(rounds):
-        options = query.QueryOptions(batch=batch, strategy="active", seed=seed, round=r, **settings)
+        options = query.QueryOptions(
+            batch=batch, strategy="active", seed=seed, round=r, plan=PlanSettings(**settings)
+        )
         queries = query.run(sessions, options, model=model)
         sessions.append(label.run_simulated(queries, label.LabelOptions()))
         trained = train.run(sessions, train.TrainOptions(seed=seed))

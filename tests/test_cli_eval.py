@@ -11,10 +11,10 @@ import pytest
 import typer
 from typer.testing import CliRunner
 
-from robots import load_robot
 from vadcli.cli_eval import register
 from vadcli.errors import InvalidOptionError, OutputError, PreconditionError, SessionFileError
 from vadcli.model.records import untrained_model
+from vadcli.registry import load_robot
 from vadcli.session import read_session, write_session
 from vadcli.session.model import Session
 

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from lexicon import EVALUATION_EMOTIONS
-from robots import load_robot
 from vadcli.errors import InvalidInputError, InvalidOptionError
 from vadcli.evaluation import (
     EvaluationOptions,
@@ -27,6 +26,8 @@ from vadcli.evaluation import (
     rank_emotions,
     summarise,
 )
+from vadcli.planning import PlanSettings
+from vadcli.registry import load_robot
 from vadcli.session.model import StoredTrajectory
 from vadcli.types import VAD, Trajectory
 
@@ -237,8 +238,7 @@ def _teach(emotions: int, rounds: int, batch: int, seed: int, iterations: tuple[
             seed=seed,
             round=round_index,
             evaluation_emotions=emotions,
-            base_iterations=iterations[0],
-            style_iterations=iterations[1],
+            plan=PlanSettings(base_iterations=iterations[0], style_iterations=iterations[1]),
         )
         sessions.append(label.run_simulated(query.run(sessions, options, model=model), label.LabelOptions()))
         trained = train.run(sessions, train.TrainOptions(seed=seed))
@@ -253,7 +253,8 @@ def _compare(
 ) -> tuple[dict, dict, dict, dict]:
     untrained, trained = _teach(emotions=emotions, rounds=rounds, batch=20, seed=0, iterations=iterations)
     evaluator = SimulatedEvaluator(load_robot("vacuumbot"))
-    options = EvaluationOptions(reuse=reuse, base_iterations=iterations[0], style_iterations=iterations[1])
+    plan = PlanSettings(base_iterations=iterations[0], style_iterations=iterations[1])
+    options = EvaluationOptions(reuse=reuse, plan=plan)
     good = evaluate(trained, emotions, tasks, seed=123, evaluator=evaluator, options=options)
     bad = evaluate(untrained, emotions, tasks, seed=123, evaluator=evaluator, options=options)
     for metric in ("quality", "top1", "top2"):

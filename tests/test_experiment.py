@@ -25,8 +25,11 @@ from vadcli.commands.experiment import (
     write_results,
 )
 from vadcli.executors import ProcessExecutor, SerialExecutor, make_executor
+from vadcli.planning import PlanSettings
 
-TINY = RunSettings(rounds=1, batch=4, tasks=1, base_iterations=8, style_iterations=8, train_iterations=60)
+TINY = RunSettings(
+    rounds=1, batch=4, tasks=1, plan=PlanSettings(base_iterations=8, style_iterations=8), train_iterations=60
+)
 CONFIG = ExperimentConfig(methods=("ours",), emotion_counts=(2,), seeds=(0, 1), settings=TINY)
 VOLATILE = {"timings", "worker", "seconds"}
 
@@ -73,11 +76,13 @@ def test_a_run_records_curves_every_answer_and_where_time_went(serial_outcome: A
 
 
 def test_the_combined_batch_picks_the_queries_vad_query_picks() -> None:
-    from robots import load_robot
     from vadcli.commands import query
     from vadcli.model.records import untrained_model
+    from vadcli.registry import load_robot
 
-    spec = RunSpec("sep", 4, 7, RunSettings(batch=5, base_iterations=1, style_iterations=1))
+    spec = RunSpec(
+        "sep", 4, 7, RunSettings(batch=5, plan=PlanSettings(base_iterations=1, style_iterations=1))
+    )
     options = query_options(spec, 2)
     targets, tasks, seeds = select_queries(options)
     reference = query.run([], options, model=untrained_model(load_robot("vacuumbot"), 7))
@@ -90,7 +95,7 @@ def test_the_combined_batch_picks_the_queries_vad_query_picks() -> None:
 
 def test_combined_and_separate_batches_agree() -> None:
     spec = RunSpec("sep-all", 2, 3, TINY)
-    separate = RunSpec("sep-all", 2, 3, RunSettings(**{**TINY.as_dict(), "combine_batches": False}))
+    separate = RunSpec("sep-all", 2, 3, RunSettings.from_dict({**TINY.as_dict(), "combine_batches": False}))
     a, b = run_one(spec), run_one(separate)
     assert a["metrics"]["quality"] == pytest.approx(b["metrics"]["quality"], abs=1e-6)
     assert a["training"][0]["labels"] == b["training"][0]["labels"] == 4

@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 import torch
 
-from robots import load_robot, robot_names
 from robots.vacuumbot import VacuumBot, native
 from robots.vacuumbot.fast_rollout import Probe, fast_rollout
 from robots.vacuumbot.model import perceive_states, tip_position
 from vadcli.errors import InvalidInputError, UnknownRobotError
+from vadcli.registry import load_robot, robot_names
 from vadcli.types import Trajectory
 
 

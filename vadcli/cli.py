@@ -6,21 +6,39 @@ back end when it runs. Every VadError becomes one ``error: ...`` line on stderr 
 
 from __future__ import annotations
 
-import json
 import sys
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
 from vadcli import __version__, defaults
+from vadcli.cli_common import (
+    Alpha,
+    AsJson,
+    BaseIterations,
+    Cones,
+    Dust,
+    Goal,
+    Output,
+    Quiet,
+    Seed,
+    Start,
+    StyleIterations,
+    check_output,
+    check_robot,
+    emit_json,
+    explicit_task,
+    load,
+    plan_settings,
+    reporter,
+    write,
+)
 
 if TYPE_CHECKING:
     from vadcli.console import RichReporter
-    from vadcli.session.io import LoadedSession
     from vadcli.session.model import Session
 
 app = typer.Typer(
@@ -51,58 +69,6 @@ def _root(
     pass
 
 
-Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="No human output on stderr.")]
-AsJson = Annotated[bool, typer.Option("--json", help="Print a JSON result on stdout.")]
-Output = Annotated[str, typer.Option("--output", "-o", help="Output session file ('-' for stdout).")]
-Seed = Annotated[int, typer.Option("--seed", help="Seed of every random choice (0 is a valid seed).")]
-
-
-def _reporter(quiet: bool) -> RichReporter:
-    from vadcli.console import RichReporter
-
-    return RichReporter(quiet=quiet)
-
-
-def _load(paths: Sequence[str]) -> list[LoadedSession]:
-    from vadcli.session.io import read_sessions
-
-    return read_sessions(list(paths))
-
-
-def _write(session: Session, output: str, inputs: Sequence[str], parents: Sequence[LoadedSession]) -> None:
-    from vadcli.session.io import write_session
-
-    history = list(session.history)
-    if history:
-        last = dict(history[-1])
-        last["argv"] = ["vad", *sys.argv[1:]]
-        last["parents"] = [p.parent_record() for p in parents]
-        history[-1] = last
-    write_session(replace(session, history=tuple(history)), output, inputs=inputs)
-
-
-def _emit_json(data: Any) -> None:
-    sys.stdout.write(json.dumps(data, indent=2, default=float) + "\n")
-
-
-def _check_output(output: str, inputs: Sequence[str], as_json: bool = False) -> None:
-    from vadcli.errors import InvalidOptionError
-
-    if output == "-" and as_json:
-        raise InvalidOptionError("--json and -o - both want stdout; write the session to a file")
-    if output == "-" and sys.stdout.isatty():
-        raise InvalidOptionError("refusing to write binary HDF5 to a terminal; use -o FILE or pipe it")
-    if output != "-":
-        for source in inputs:
-            same = source != "-" and Path(source).exists() and Path(output).exists()
-            if same and Path(source).resolve() == Path(output).resolve():
-                from vadcli.errors import OutputError
-
-                raise OutputError(
-                    f"{output}: refusing to overwrite an input file; choose another output path"
-                )
-
-
 # ----------------------------------------------------------------------------------------- query
 @app.command()
 def query(
@@ -122,82 +88,50 @@ def query(
     round_index: Annotated[
         int | None, typer.Option("--round", help="Round number (default: from labels).")
     ] = None,
-    alpha: Annotated[float, typer.Option(help="Style weight against the base cost.")] = defaults.ALPHA,
-    style_iterations: Annotated[
-        int, typer.Option(help="Iteration cap of the style solve.")
-    ] = defaults.STYLE_ITERATIONS,
-    base_iterations: Annotated[
-        int, typer.Option(help="Iteration cap of the base solve.")
-    ] = defaults.BASE_ITERATIONS,
+    alpha: Alpha = defaults.ALPHA,
+    style_iterations: StyleIterations = defaults.STYLE_ITERATIONS,
+    base_iterations: BaseIterations = defaults.BASE_ITERATIONS,
     lexicon: Annotated[str | None, typer.Option(help="Lexicon for the emotive distribution.")] = None,
     seed: Seed = 0,
     as_json: AsJson = False,
     quiet: Quiet = False,
 ) -> None:
     """Optimise a batch of query trajectories for chosen target emotions."""
-    from vadcli.commands.query import QueryOptions, run
     from vadcli.seeding import check_seed
 
     check_seed(seed)
+    check_robot(robot)
+    settings = plan_settings(alpha, base_iterations, style_iterations)
     inputs = [*(labels or []), *([model] if model else [])]
-    _check_output(output, inputs, as_json)
-    report = _reporter(quiet)
-    label_files = _load(labels or [])
-    model_files = _load([model]) if model else []
-    model_record = None
-    if model_files:
-        from vadcli.errors import PreconditionError
+    check_output(output, inputs, as_json)
+    from vadcli.commands.query import QueryOptions, run
+    from vadcli.commands.summary import choose_robot
 
-        model_record = model_files[0].session.model
-        if model_record is None:
-            raise PreconditionError(f"{model}: holds no model (make one with `vad train`)")
-    known = {f.session.robot for f in [*label_files, *model_files]}
-    if robot is None:
-        if len(known) > 1:
-            from vadcli.errors import InvalidInputError
-
-            raise InvalidInputError(f"the input files are for different robots: {', '.join(sorted(known))}")
-        robot = known.pop() if known else "vacuumbot"
+    report = reporter(quiet)
+    label_files = load(labels or [])
+    model_files = load([model]) if model else []
+    model_record = model_files[0].require_model() if model_files else None
+    chosen = choose_robot(robot, [f.session for f in [*label_files, *model_files]])
     options = QueryOptions(
-        robot=robot,
+        robot=chosen,
         batch=batch,
         strategy=strategy,
         seed=seed,
         round=round_index,
-        alpha=alpha,
-        base_iterations=base_iterations,
-        style_iterations=style_iterations,
+        plan=settings,
         lexicon=lexicon,
     )
     session = run([f.session for f in label_files], options, model=model_record, report=report)
-    _write(session, output, inputs, [*label_files, *model_files])
+    write(session, output, inputs, [*label_files, *model_files])
     _summarise_trajectories(session, report, as_json, title=f"{len(session.trajectories)} queries → {output}")
 
 
 def _summarise_trajectories(session: Session, report: RichReporter, as_json: bool, title: str) -> None:
-    from robots import load_robot
+    from vadcli.commands.summary import trajectory_rows
 
-    robot = load_robot(session.robot)
-    rows: list[dict[str, Any]] = []
-    for index, item in enumerate(session.trajectories):
-        traj = item.trajectory
-        perceived = robot.perceive(traj)
-        solve = traj.solve
-        rows.append(
-            {
-                "index": index,
-                "uid": item.uid,
-                "target": None if traj.target is None else list(traj.target.as_array()),
-                "target_name": item.target_name,
-                "perceived": list(perceived.as_array()),
-                "status": solve.status if solve else "",
-                "success": solve.success if solve else None,
-                "iterations": solve.iterations if solve else None,
-                "duration_s": traj.duration_s,
-            }
-        )
+    rows = trajectory_rows(session)
     if as_json:
-        _emit_json({"trajectories": rows})
+        emit_json({"trajectories": rows})
         return
     from rich.table import Table
 
@@ -248,7 +182,7 @@ def label(
 
     if simulated and from_csv is not None:
         raise InvalidOptionError("choose one labeller: --simulated, --from-csv FILE, or neither (a person)")
-    _check_output(output, [session_file])
+    check_output(output, [session_file])
     if not simulated and from_csv is None:
         from vadcli.labeller import label_interactive
 
@@ -264,10 +198,10 @@ def label(
             fps=fps,
             argv=["vad", *sys.argv[1:]],
         )
-        _reporter(quiet).info(f"{added} labels this run → {output}")
+        reporter(quiet).info(f"{added} labels this run → {output}")
         return
-    report = _reporter(quiet)
-    loaded = _load([session_file])[0]
+    report = reporter(quiet)
+    loaded = load([session_file])[0]
     if simulated:
         options = LabelOptions(labeller=labeller or "simulated-human", relabel=relabel)
         result = run_simulated(loaded.session, options, report=report)
@@ -275,7 +209,7 @@ def label(
         assert from_csv is not None
         options = LabelOptions(labeller=labeller or "csv-import", relabel=relabel)
         result = run_csv(loaded.session, from_csv, options, text_to_vad=_text_to_vad_or_none(), report=report)
-    _write(result, output, [session_file], [loaded])
+    write(result, output, [session_file], [loaded])
     added = len(result.labels) - len(loaded.session.labels)
     report.info(f"{added} labels → {output} ({len(result.labels)} in all)")
 
@@ -307,9 +241,9 @@ def train(
     from vadcli.seeding import check_seed
 
     check_seed(seed)
-    _check_output(output, label_files, as_json)
-    report = _reporter(quiet)
-    loaded = _load(label_files)
+    check_output(output, label_files, as_json)
+    report = reporter(quiet)
+    loaded = load(label_files)
     options = TrainOptions(
         method=method,
         iterations=iterations,
@@ -319,11 +253,11 @@ def train(
         evaluation_emotions=emotions,
     )
     session = run([f.session for f in loaded], options, report=report)
-    _write(session, output, label_files, loaded)
+    write(session, output, label_files, loaded)
     assert session.model is not None
     training = dict(session.model.training)
     if as_json:
-        _emit_json({"model": session.model.sha256, "training": training})
+        emit_json({"model": session.model.sha256, "training": training})
     else:
         nets = training["networks"]
         parts = ", ".join(
@@ -343,12 +277,12 @@ def generate(
     vad: Annotated[str | None, typer.Option(help="Target V,A,D in [-1, 1].")] = None,
     task_seed: Annotated[int, typer.Option(help="Seed of the random task(s).")] = 0,
     tasks: Annotated[int, typer.Option(help="Number of random tasks.")] = 1,
-    start: Annotated[float | None, typer.Option(help="VacuumBot start x (px), with --dust.")] = None,
-    dust: Annotated[float | None, typer.Option(help="VacuumBot dust x (px), with --start.")] = None,
-    alpha: Annotated[float, typer.Option(help="Style weight.")] = defaults.ALPHA,
-    style_iterations: Annotated[
-        int, typer.Option(help="Iteration cap of the style solve.")
-    ] = defaults.STYLE_ITERATIONS,
+    start: Start = None,
+    dust: Dust = None,
+    goal: Goal = None,
+    cones: Cones = None,
+    alpha: Alpha = defaults.ALPHA,
+    style_iterations: StyleIterations = defaults.STYLE_ITERATIONS,
     gif: Annotated[
         Path | None, typer.Option(help="Also write an animated GIF of the first trajectory.")
     ] = None,
@@ -360,30 +294,18 @@ def generate(
     quiet: Quiet = False,
 ) -> None:
     """Optimise trajectories for a target emotion with a trained style model."""
-    from robots import load_robot
+    settings = plan_settings(alpha, defaults.BASE_ITERATIONS, style_iterations)
+    check_output(output, [model], as_json)
     from vadcli.commands.generate import GenerateOptions, resolve_target, run
-    from vadcli.errors import InvalidOptionError, PreconditionError
 
-    _check_output(output, [model], as_json)
-    report = _reporter(quiet)
-    loaded = _load([model])[0]
-    record = loaded.session.model
-    if record is None:
-        raise PreconditionError(f"{model}: holds no model (make one with `vad train`)")
+    options = GenerateOptions(plan=settings, task_seed=task_seed, tasks=tasks)
+    report = reporter(quiet)
+    loaded = load([model])[0]
+    record = loaded.require_model()
     target = resolve_target(emotion, vad, lexicon)
-    task_list = None
-    if (start is None) != (dust is None):
-        raise InvalidOptionError("give both --start and --dust, or neither")
-    if start is not None and dust is not None:
-        robot = load_robot(record.robot)
-        if not hasattr(robot, "make_task"):
-            raise InvalidOptionError(f"--start/--dust are VacuumBot options; robot is {record.robot}")
-        task_list = [robot.make_task(start, dust)]  # type: ignore[attr-defined]
-    options = GenerateOptions(
-        alpha=alpha, style_iterations=style_iterations, task_seed=task_seed, tasks=tasks
-    )
-    session = run(record, [target], options, tasks=task_list, report=report)
-    _write(session, output, [model], [loaded])
+    task = explicit_task(record.robot, start=start, dust=dust, goal=goal, cones=cones)
+    session = run(record, [target], options, tasks=[task] if task else None, report=report)
+    write(session, output, [model], [loaded])
     _export_pictures(session, gif, png, caption=f"{emotion or vad}")
     _summarise_trajectories(session, report, as_json, title=f"generated for {emotion or vad} → {output}")
 
@@ -409,10 +331,10 @@ def info(
     """Print a readable summary of a session file."""
     from vadcli.commands.info import render, summary
 
-    loaded = _load([session_file])[0]
+    loaded = load([session_file])[0]
     data = summary(loaded)
     if as_json:
-        _emit_json(data)
+        emit_json(data)
         return
     from rich.console import Console
 
@@ -431,7 +353,7 @@ def demo(
     """The whole teaching loop with the simulated human as teacher, then emotive trajectories and GIFs."""
     from vadcli.commands.demo import DemoOptions, run
 
-    report = _reporter(quiet)
+    report = reporter(quiet)
     run(DemoOptions(out=out, rounds=rounds, batch=batch, seed=seed), report=report)
 
 
@@ -445,7 +367,7 @@ def render(
     """Draw one trajectory of a file as an animated GIF, an MP4 video or a PNG frame strip."""
     from vadcli.errors import InvalidOptionError
 
-    loaded = _load([session_file])[0]
+    loaded = load([session_file])[0]
     items = loaded.session.trajectories
     if not 0 <= index < len(items):
         raise InvalidOptionError(
@@ -490,7 +412,7 @@ def vad_command(
 
     result = text_to_vad(_read_text(text), lexicon=lexicon)
     if as_json:
-        _emit_json(result.to_dict())
+        emit_json(result.to_dict())
         return
     for warning in result.warnings:
         sys.stderr.write(f"warning: {warning}\n")
@@ -509,82 +431,52 @@ def say(
             "--output", "-o", help="Export(s) by suffix: .h5 session, .csv waypoints, .json, .gif, .png."
         ),
     ] = None,
-    robot: Annotated[str, typer.Option(help="Robot name.")] = "vacuumbot",
+    robot: Annotated[str | None, typer.Option(help="Robot (default: the model's, else vacuumbot).")] = None,
     model: Annotated[
         str | None, typer.Option(help="Model file (default: the shipped default model).")
     ] = None,
     task_seed: Annotated[int, typer.Option(help="Seed of the random task.")] = 0,
-    start: Annotated[float | None, typer.Option(help="VacuumBot start x (px), with --dust.")] = None,
-    dust: Annotated[float | None, typer.Option(help="VacuumBot dust x (px), with --start.")] = None,
+    start: Start = None,
+    dust: Dust = None,
+    goal: Goal = None,
+    cones: Cones = None,
     lexicon: Annotated[str | None, typer.Option(help="Lexicon for single words.")] = None,
     as_json: AsJson = False,
     quiet: Quiet = False,
 ) -> None:
     """Text -> VAD -> an emotive trajectory (works without a model: a default one is shipped)."""
-    from vadcli.commands.say import SayOptions, describe, run
-    from vadcli.errors import InvalidOptionError, PreconditionError
-
+    check_robot(robot)
     outputs = list(output or [])
-    for path in outputs:
-        if path.suffix.lower() not in (".h5", ".hdf5", ".csv", ".json", ".gif", ".png"):
-            raise InvalidOptionError(f"{path}: unknown export type; use .h5, .csv, .json, .gif or .png")
-    report = _reporter(quiet)
-    message = _read_text(text)
-    record = None
-    parents: list[LoadedSession] = []
-    if model is not None:
-        parents = _load([model])
-        record = parents[0].session.model
-        if record is None:
-            raise PreconditionError(f"{model}: holds no model (make one with `vad train`)")
-        robot = record.robot
-    task = None
-    if (start is None) != (dust is None):
-        raise InvalidOptionError("give both --start and --dust, or neither")
-    if start is not None and dust is not None:
-        from robots import load_robot
+    from vadcli.exports import SESSION_SUFFIXES, check_export_paths
 
-        robot_object = load_robot(robot)
-        if not hasattr(robot_object, "make_task"):
-            raise InvalidOptionError(f"--start/--dust are VacuumBot options; robot is {robot}")
-        task = robot_object.make_task(start, dust)  # type: ignore[attr-defined]
-    options = SayOptions(robot=robot, task_seed=task_seed, lexicon=lexicon)
+    check_export_paths(outputs)
+    message = _read_text(text)
+    from vadcli.commands.say import SayOptions, describe, run
+    from vadcli.commands.summary import choose_robot
+
+    report = reporter(quiet)
+    parents = load([model]) if model is not None else []
+    record = parents[0].require_model() if parents else None
+    if record is not None and robot is not None and robot != record.robot:
+        from vadcli.errors import InvalidOptionError
+
+        raise InvalidOptionError(f"--robot {robot} contradicts the model, which is for robot {record.robot}")
+    chosen = choose_robot(robot, [p.session for p in parents])
+    task = explicit_task(chosen, start=start, dust=dust, goal=goal, cones=cones)
+    options = SayOptions(robot=chosen, task_seed=task_seed, lexicon=lexicon)
     session, mapped = run(message, options, model=record, task=task, report=report)
     summary = describe(session, mapped)
-    traj = session.trajectories[0].trajectory
     v, a, d = mapped.vad.as_array()
     caption = f'"{mapped.text[:40]}" V{v:+.2f} A{a:+.2f} D{d:+.2f}'
     for path in outputs:
-        suffix = path.suffix.lower()
-        if suffix in (".h5", ".hdf5"):
-            _write(session, str(path), [model] if model else [], parents)
-        elif suffix == ".gif":
-            from vadcli.exports import write_gif_for
-
-            write_gif_for(session.robot, traj, path, caption=caption)
-        elif suffix == ".png":
-            from vadcli.exports import write_strip_for
-
-            write_strip_for(session.robot, traj, path, caption=caption)
-        elif suffix == ".csv":
-            from vadcli.exports import write_waypoints_csv
-
-            spec = session.robot_spec
-            write_waypoints_csv(list(spec["state_names"]), list(spec["control_names"]), traj, path)
+        if path.suffix.lower() in SESSION_SUFFIXES:
+            write(session, str(path), [model] if model else [], parents)
         else:
-            from vadcli.exports import write_json
+            from vadcli.exports import export_trajectory
 
-            write_json(
-                summary
-                | {
-                    "states": traj.states.tolist(),
-                    "controls": traj.controls.tolist(),
-                    "dts": traj.dts.tolist(),
-                },
-                path,
-            )
+            export_trajectory(session, path, caption=caption, summary=summary)
     if as_json:
-        _emit_json(summary)
+        emit_json(summary)
         return
     v, a, d = mapped.vad.as_array()
     pv, pa, pd = summary["perceived"]

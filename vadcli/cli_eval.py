@@ -7,8 +7,6 @@ Conventions of ``vadcli.cli``: heavy imports inside the commands (``vad --help``
 
 from __future__ import annotations
 
-import json
-import sys
 from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
@@ -16,17 +14,25 @@ from typing import TYPE_CHECKING, Annotated, Any
 import typer
 
 from vadcli import defaults
+from vadcli.cli_common import (
+    Alpha,
+    AsJson,
+    BaseIterations,
+    Quiet,
+    Seed,
+    StyleIterations,
+    check_output,
+    check_robot,
+    emit_json,
+    load,
+    plan_settings,
+    reporter,
+    write,
+)
 
 if TYPE_CHECKING:
-    from vadcli.console import RichReporter
     from vadcli.evaluation import EvaluationResult
 
-Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="No human output on stderr.")]
-AsJson = Annotated[bool, typer.Option("--json", help="Print a JSON result on stdout.")]
-Seed = Annotated[int, typer.Option("--seed", help="Seed of every random choice (0 is a valid seed).")]
-Alpha = Annotated[float, typer.Option(help="Style weight against the base cost.")]
-BaseIterations = Annotated[int, typer.Option(help="Iteration cap of the base solve.")]
-StyleIterations = Annotated[int, typer.Option(help="Iteration cap of the style solve.")]
 FIGURE_SUFFIXES = (".png", ".pdf", ".svg")
 
 
@@ -34,16 +40,6 @@ def register(app: typer.Typer) -> None:
     """Add ``evaluate`` and ``experiment`` to ``app``."""
     app.command("evaluate")(evaluate)
     app.command("experiment")(experiment)
-
-
-def _reporter(quiet: bool) -> RichReporter:
-    from vadcli.console import RichReporter
-
-    return RichReporter(quiet=quiet)
-
-
-def _emit_json(data: Any) -> None:
-    sys.stdout.write(json.dumps(data, indent=2, default=float) + "\n")
 
 
 def _format(value: float | None, se: float | None = None, digits: int = 2) -> str:
@@ -78,28 +74,17 @@ def evaluate(
     quiet: Quiet = False,
 ) -> None:
     """Score a model: Quality, Top-1 and Top-2 on fresh random tasks, with chance levels."""
+    settings = plan_settings(alpha, base_iterations, style_iterations)
+    check_output(output, [model], as_json)
     from vadcli.commands.evaluate import EvaluateOptions, run_result
-    from vadcli.errors import InvalidOptionError, PreconditionError
-    from vadcli.session.io import read_sessions, write_session
+    from vadcli.errors import InvalidOptionError
 
     options = EvaluateOptions(
-        emotions=emotions,
-        tasks=tasks,
-        seed=seed,
-        evaluator=evaluator,
-        reuse=reuse,
-        alpha=alpha,
-        base_iterations=base_iterations,
-        style_iterations=style_iterations,
+        emotions=emotions, tasks=tasks, seed=seed, evaluator=evaluator, reuse=reuse, plan=settings
     )
-    from vadcli.cli import _check_output  # the main CLI's output rules (stdout, terminals, inputs)
-
-    _check_output(output, [model], as_json)
-    report = _reporter(quiet)
-    loaded = read_sessions([model])[0]
-    record = loaded.session.model
-    if record is None:
-        raise PreconditionError(f"{model}: holds no model (make one with `vad train`)")
+    report = reporter(quiet)
+    loaded = load([model])[0]
+    record = loaded.require_model()
     if evaluator == "human":
         from vadcli.labeller import HumanEvaluator
         from vadcli.labeller.entry import default_labeller
@@ -121,13 +106,11 @@ def evaluate(
         )
     else:
         session, result = run_result(record, options, report=report)
-    history = list(session.history)
-    history[-1] = {**history[-1], "argv": ["vad", *sys.argv[1:]], "parents": [loaded.parent_record()]}
-    write_session(replace(session, history=tuple(history)), output, inputs=[model])
+    write(session, output, [model], [loaded])
     if as_json:
         summary = dict(result.summary)
         summary["output"] = output
-        _emit_json(summary)
+        emit_json(summary)
     else:
         report.show(_evaluation_table(result, title=f"evaluation of {model} ({record.method}) → {output}"))
 
@@ -230,7 +213,8 @@ def experiment(
     """The paper's simulated trials: methods × N × seeds, K rounds of B queries, with the figure."""
     from vadcli.errors import InvalidOptionError
 
-    report = _reporter(quiet)
+    check_robot(robot)
+    report = reporter(quiet)
     if output == "-":
         raise InvalidOptionError("-o - is not possible here: the experiment writes (and resumes) a file")
     if plot is not None:
@@ -252,9 +236,7 @@ def experiment(
             batch=batch,
             tasks=tasks,
             reuse=reuse,
-            alpha=alpha,
-            base_iterations=base_iterations,
-            style_iterations=style_iterations,
+            plan=plan_settings(alpha, base_iterations, style_iterations),
             train_iterations=train_iterations,
         ),
     )
@@ -275,7 +257,7 @@ def experiment(
     final = final_table(results)
     timings = timing_summary(results)
     if as_json:
-        _emit_json(
+        emit_json(
             {
                 "results": output,
                 "csv": str(csv_file),
@@ -401,7 +383,7 @@ def _redraw(results_path: str, figure_path: Path, report: Any, as_json: bool) ->
     results = list(contents.results.values())
     draw_figure(results, figure_path)
     if as_json:
-        _emit_json({"figure": str(figure_path), "runs": len(results), "final": final_table(results)})
+        emit_json({"figure": str(figure_path), "runs": len(results), "final": final_table(results)})
         return
     report.info(f"{len(results)} runs of {results_path} → {figure_path}")
     report.show(_final_table(final_table(results), f"final metrics of {results_path}"))

@@ -27,18 +27,21 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
-from typing import Any, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 
 from lexicon.emotions import EVALUATION_EMOTIONS, EVALUATION_PAIRS, evaluation_emotions
-from robots.base import Robot
-from vadcli import defaults
 from vadcli.console import NULL_REPORTER, Reporter
 from vadcli.errors import InvalidInputError, InvalidOptionError
+from vadcli.planning import PlanRequest, PlanSettings, plan
+from vadcli.queries import QueryTarget
 from vadcli.seeding import stream
 from vadcli.session.model import ModelRecord, StoredTrajectory
 from vadcli.types import VAD, FloatArray, Task, Trajectory
+
+if TYPE_CHECKING:
+    from robots.base import Robot
 
 QUALITY_CHANCE = 4.0
 LIKERT_LOW, LIKERT_HIGH = 1.0, 7.0
@@ -171,9 +174,7 @@ def make_evaluator(name: str, robot: Robot) -> Evaluator:
 class EvaluationOptions:
     reuse: bool = False
     """Ask the choice question of the Likert trajectories instead of M new ones."""
-    alpha: float = defaults.ALPHA
-    base_iterations: int = defaults.BASE_ITERATIONS
-    style_iterations: int = defaults.STYLE_ITERATIONS
+    plan: PlanSettings = field(default_factory=PlanSettings)
 
 
 @dataclass(frozen=True)
@@ -196,13 +197,20 @@ def evaluation_items(
     robot_name: str, emotions: int, tasks: int, seed: int, *, reuse: bool = False
 ) -> list[EvaluationItem]:
     """Every (emotion, task) of an evaluation, emotion by emotion: M Likert (+ M choice) items each."""
-    from vadcli.commands.generate import sample_tasks
+    from vadcli.planning import sample_tasks
+    from vadcli.registry import load_robot
+    from vadcli.seeding import child_seed
 
     if tasks <= 0:
         raise InvalidOptionError(f"-M/--tasks must be positive, got {tasks}")
     names = list(evaluation_emotions(emotions))
-    likert_tasks = sample_tasks(robot_name, seed, tasks, name="evaluate-likert-task")
-    choice_tasks = [] if reuse else sample_tasks(robot_name, seed, tasks, name="evaluate-choice-task")
+    robot = load_robot(robot_name)
+
+    def draw(name: str) -> list[Task]:
+        return sample_tasks(robot, [child_seed(seed, name, i) for i in range(tasks)])
+
+    likert_tasks = draw("evaluate-likert-task")
+    choice_tasks = [] if reuse else draw("evaluate-choice-task")
     items: list[EvaluationItem] = []
     for name in names:
         items.extend(EvaluationItem(name, task, j, True, reuse) for j, task in enumerate(likert_tasks))
@@ -359,21 +367,11 @@ def ask(
     return records
 
 
-def stored_evaluation_trajectories(
-    robot: Robot, items: Sequence[EvaluationItem], trajectories: Sequence[Trajectory], model: ModelRecord
-) -> list[StoredTrajectory]:
-    """The optimised evaluation trajectories as session items (origin "evaluate")."""
+def evaluation_requests(items: Sequence[EvaluationItem], emotions: int) -> list[PlanRequest]:
+    """What ``plan`` optimises for the items: each item's emotion on its task (origin "evaluate")."""
+    targets = evaluation_emotions(emotions)
     return [
-        StoredTrajectory(
-            trajectory=trajectory,
-            features=robot.features(trajectory),
-            origin="evaluate",
-            seed=-1 if item.task.seed is None else int(item.task.seed),
-            method=model.method,
-            model_hash=model.sha256,
-            target_name=item.emotion,
-        )
-        for item, trajectory in zip(items, trajectories, strict=True)
+        PlanRequest(item.task, QueryTarget(targets[item.emotion], item.emotion), "evaluate") for item in items
     ]
 
 
@@ -421,12 +419,7 @@ def evaluate(
     report: Reporter = NULL_REPORTER,
 ) -> EvaluationResult:
     """Optimise M (or 2M) trajectories per evaluation emotion on fresh random tasks and score them."""
-    from robots import load_robot
-    from vadcli.commands.query import plan_trajectories
-    from vadcli.queries import QueryTarget
-
     options = options or EvaluationOptions()
-    robot = load_robot(model.robot)
     targets = evaluation_emotions(emotions)
     if model.method != "ours":
         missing = [name for name in targets if name not in model.networks]
@@ -436,16 +429,12 @@ def evaluate(
                 f"it was trained for {', '.join(sorted(model.networks))} (use -N {len(model.networks)})"
             )
     items = evaluation_items(model.robot, emotions, tasks, seed, reuse=options.reuse)
-    planned = plan_trajectories(
+    stored = plan(
         model.robot,
-        [item.task for item in items],
-        [QueryTarget(vad=targets[item.emotion], name=item.emotion) for item in items],
+        evaluation_requests(items, emotions),
         model,
-        alpha=options.alpha,
-        base_iterations=options.base_iterations,
-        style_iterations=options.style_iterations,
+        options.plan,
         report=report,
         description=f"evaluation: optimising {len(items)} trajectories",
     )
-    stored = stored_evaluation_trajectories(robot, items, planned, model)
     return score(model, items, stored, evaluator, emotions, tasks, seed, options)

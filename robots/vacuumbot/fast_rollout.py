@@ -231,3 +231,19 @@ def fast_rollout(
     """Same contract as ``VacuumBot.rollout``; differentiable w.r.t. controls and dt (not the start)."""
     result: torch.Tensor = _Rollout.apply(initial, controls, dt, active, parameters, probe)
     return result
+
+
+def default_rollout(robot: Any) -> tuple[Any, type[Probe]]:
+    """The shooting planner's rollout for a VacuumBot (its parameters bound) and the probe class."""
+    parameters = robot.parameters
+
+    def rollout(
+        initial: torch.Tensor,
+        controls: torch.Tensor,
+        dt: torch.Tensor,
+        active: torch.Tensor,
+        probe: Any = None,
+    ) -> torch.Tensor:
+        return fast_rollout(initial, controls, dt, active, parameters, probe)
+
+    return rollout, Probe

@@ -79,8 +79,6 @@ class VacuumBot:
         network_hidden=(8, 16),
     )
 
-    alpha_unit = 1.0
-    """--alpha is in units of the base cost's scale (mean |u| <= 1)."""
     control_time_exponents = (2.0, 2.0, 0.0)
     """The optimiser slows x and arm motions down along the same path when dt grows (not the thrust)."""
     success_projection_weights = (1.0, 0.1, 0.5)

@@ -14,13 +14,13 @@ from typing import Any
 
 import numpy as np
 
-from robots import load_robot
 from vadcli.commands import generate, label, query, train
 from vadcli.console import NULL_REPORTER, Reporter
 from vadcli.errors import OutputError
 from vadcli.exports import write_json
 from vadcli.model.records import predict, untrained_model
 from vadcli.queries import QueryTarget
+from vadcli.registry import load_robot, robot_entry
 from vadcli.session.io import write_session
 from vadcli.session.model import ModelRecord, Session, StoredTrajectory
 
@@ -125,7 +125,7 @@ def run(options: DemoOptions, *, report: Reporter = NULL_REPORTER) -> dict[str, 
     assert model is not None
     report.info("generating trajectories for the six evaluation emotions…")
     t0 = time.perf_counter()
-    tasks = generate.sample_tasks(options.robot, options.seed, options.tasks_per_emotion, "demo-task")
+    tasks = generate.random_tasks(options.robot, options.seed, options.tasks_per_emotion, "demo-task")
     targets = [QueryTarget(vad=vad, name=name) for name, vad in EVALUATION_EMOTIONS.items()]
     generated = generate.run(model, targets, generate.GenerateOptions(), tasks=tasks, report=NULL_REPORTER)
     timings["generate"] = time.perf_counter() - t0
@@ -199,11 +199,7 @@ def _emotion_rows(items: Any, robot: Any, out: Path, report: Reporter) -> list[d
         assert isinstance(item, StoredTrajectory)
         traj = item.trajectory
         perceived = robot.perceive(traj).as_array()
-        executed = None
-        if robot.spec.name == "vacuumbot":
-            from vadcli.sim.vacuumbot_world import execute
-
-            executed = execute(traj).reached_dust
+        executed = robot_entry(robot).executes(traj)
         gif = ""
         if item.target_name not in seen:
             seen.add(item.target_name)

@@ -8,13 +8,13 @@ every question and answer, so that a result can be audited or re-scored.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
-from robots import load_robot
-from vadcli import defaults
 from vadcli.console import NULL_REPORTER, Reporter
 from vadcli.errors import InvalidOptionError
 from vadcli.evaluation import EvaluationOptions, EvaluationResult, Evaluator, evaluate, make_evaluator
+from vadcli.planning import PlanSettings
+from vadcli.registry import load_robot
 from vadcli.seeding import check_seed
 from vadcli.session.model import ModelRecord, Session
 
@@ -28,9 +28,7 @@ class EvaluateOptions:
     seed: int = 0
     evaluator: str = "simulated"
     reuse: bool = False
-    alpha: float = defaults.ALPHA
-    base_iterations: int = defaults.BASE_ITERATIONS
-    style_iterations: int = defaults.STYLE_ITERATIONS
+    plan: PlanSettings = field(default_factory=PlanSettings)
 
     def __post_init__(self) -> None:
         check_seed(self.seed)
@@ -40,12 +38,7 @@ class EvaluateOptions:
             raise InvalidOptionError(f"-M/--tasks must be positive, got {self.tasks}")
 
     def evaluation_options(self) -> EvaluationOptions:
-        return EvaluationOptions(
-            reuse=self.reuse,
-            alpha=self.alpha,
-            base_iterations=self.base_iterations,
-            style_iterations=self.style_iterations,
-        )
+        return EvaluationOptions(reuse=self.reuse, plan=self.plan)
 
 
 def run_result(

@@ -41,14 +41,15 @@ from vadcli.console import NULL_REPORTER, Reporter
 from vadcli.errors import InvalidOptionError, SessionFileError
 from vadcli.executors import Executor, single_thread_torch
 from vadcli.model.records import METHODS
+from vadcli.planning import PlanSettings
 from vadcli.seeding import check_seed
 
 if TYPE_CHECKING:
     from robots.base import Robot
     from vadcli.commands.query import QueryOptions
     from vadcli.queries import QueryTarget
-    from vadcli.session.model import ModelRecord, Session
-    from vadcli.types import Task, Trajectory
+    from vadcli.session.model import ModelRecord, Session, StoredTrajectory
+    from vadcli.types import Task
 
 RESULTS_FORMAT = "vad-experiment"
 RESULTS_VERSION = 1
@@ -68,9 +69,7 @@ class RunSettings:
     """M: evaluation tasks per emotion."""
     reuse: bool = False
     """Ask the choice question of the Likert trajectories (halves the evaluation's optimisations)."""
-    alpha: float = defaults.ALPHA
-    base_iterations: int = defaults.BASE_ITERATIONS
-    style_iterations: int = defaults.STYLE_ITERATIONS
+    plan: PlanSettings = field(default_factory=PlanSettings)
     restarts: int = defaults.RESTARTS
     """Starts per trajectory. Recorded so that results of other optimiser settings are not mixed in
     one file; the optimiser always uses ``vadcli.defaults.RESTARTS`` (``run_one`` refuses others)."""
@@ -84,21 +83,26 @@ class RunSettings:
                 raise InvalidOptionError(
                     f"--{name.replace('_', '-')} must be positive, got {getattr(self, name)}"
                 )
-        if self.base_iterations < 0 or self.style_iterations < 0:
-            raise InvalidOptionError("optimiser iteration limits must be non-negative")
-        if not (math.isfinite(self.alpha) and self.alpha >= 0):
-            raise InvalidOptionError(f"--alpha must be a non-negative number, got {self.alpha}")
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> RunSettings:
+        values = dict(data)
+        flat = {
+            name: values.pop(name)
+            for name in ("alpha", "base_iterations", "style_iterations")
+            if name in values
+        }
+        plan = values.pop("plan", flat)
+        if not isinstance(plan, Mapping) or set(plan) - {f.name for f in fields(PlanSettings)}:
+            raise SessionFileError(f"experiment settings: unreadable plan settings {plan!r}")
         known = {f.name for f in fields(cls)}
-        unknown = set(data) - known
+        unknown = set(values) - known
         if unknown:
             raise SessionFileError(f"unknown experiment settings {sorted(unknown)}")
-        return cls(**dict(data))
+        return cls(**values, plan=PlanSettings(**plan))
 
 
 @dataclass(frozen=True)
@@ -226,9 +230,7 @@ def query_options(spec: RunSpec, round_index: int) -> QueryOptions:
         strategy="eval",
         seed=spec.seed,
         round=round_index,
-        alpha=s.alpha,
-        base_iterations=s.base_iterations,
-        style_iterations=s.style_iterations,
+        plan=s.plan,
         evaluation_emotions=spec.emotions,
         method=spec.method,
     )
@@ -237,16 +239,15 @@ def query_options(spec: RunSpec, round_index: int) -> QueryOptions:
 def select_queries(options: QueryOptions) -> tuple[list[QueryTarget], list[Task], list[int]]:
     """The targets, tasks and task seeds ``query.run`` picks for ``--strategy eval`` (no optimisation)."""
     from lexicon import evaluation_emotions
-    from robots import load_robot
+    from vadcli.planning import sample_tasks
     from vadcli.queries import select_targets
+    from vadcli.registry import load_robot
     from vadcli.seeding import child_seed, stream
-    from vadcli.types import Task
 
     if options.strategy != "eval" or options.round is None:
         raise InvalidOptionError(
             "the experiment selects queries with the eval strategy and an explicit round"
         )
-    robot = load_robot(options.robot)
     round_index = int(options.round)
     targets = select_targets(
         "eval",
@@ -255,38 +256,15 @@ def select_queries(options: QueryOptions) -> tuple[list[QueryTarget], list[Task]
         evaluation=evaluation_emotions(options.evaluation_emotions),
     )
     seeds = [child_seed(options.seed, "task", round_index, i) for i in range(options.batch)]
-    tasks = []
-    for s in seeds:
-        task = robot.sample_task(np.random.default_rng(s))
-        tasks.append(Task(robot=task.robot, params=task.params, seed=s))
-    return targets, tasks, seeds
+    return targets, sample_tasks(load_robot(options.robot), seeds), seeds
 
 
-def query_session(
-    options: QueryOptions,
-    model: ModelRecord,
-    targets: Sequence[QueryTarget],
-    seeds: Sequence[int],
-    planned: Sequence[Trajectory],
-) -> Session:
+def query_session(options: QueryOptions, items: Sequence[StoredTrajectory]) -> Session:
     """The session ``query.run`` would return for these already optimised queries."""
-    from robots import load_robot
-    from vadcli.session.model import Session, StoredTrajectory
+    from vadcli.registry import load_robot
+    from vadcli.session.model import Session
 
     robot = load_robot(options.robot)
-    items = [
-        StoredTrajectory(
-            trajectory=trajectory,
-            features=robot.features(trajectory),
-            origin="query",
-            round=int(options.round or 0),
-            seed=seeds[i],
-            method=model.method,
-            model_hash=model.sha256,
-            target_name=targets[i].name,
-        )
-        for i, trajectory in enumerate(planned)
-    ]
     session = Session(robot=robot.spec.name, robot_spec=robot.spec.as_dict())
     return session.with_trajectories(items).with_history("query", options=asdict(options), seed=options.seed)
 
@@ -306,17 +284,16 @@ def run_one(spec: RunSpec, report: Reporter = NULL_REPORTER) -> dict[str, Any]:
     each round's training summary and where the time went.
     """
     from lexicon import evaluation_emotions
-    from robots import load_robot
     from vadcli.commands import label, query, train
-    from vadcli.commands.query import plan_trajectories
     from vadcli.evaluation import (
         EvaluationOptions,
         SimulatedEvaluator,
         evaluation_items,
+        evaluation_requests,
         score,
-        stored_evaluation_trajectories,
     )
-    from vadcli.queries import QueryTarget
+    from vadcli.planning import PlanRequest, plan
+    from vadcli.registry import load_robot
 
     s = spec.settings
     if s.restarts != defaults.RESTARTS:
@@ -332,14 +309,9 @@ def run_one(spec: RunSpec, report: Reporter = NULL_REPORTER) -> dict[str, Any]:
         evaluator = SimulatedEvaluator(robot)
         targets = evaluation_emotions(spec.emotions)
         model = initial_model(robot, spec.method, spec.emotions, spec.seed)
-        options = EvaluationOptions(
-            reuse=s.reuse,
-            alpha=s.alpha,
-            base_iterations=s.base_iterations,
-            style_iterations=s.style_iterations,
-        )
+        options = EvaluationOptions(reuse=s.reuse, plan=s.plan)
         items = evaluation_items(robot.spec.name, spec.emotions, s.tasks, spec.seed, reuse=s.reuse)
-        evaluation_targets = [QueryTarget(vad=targets[item.emotion], name=item.emotion) for item in items]
+        evaluation = evaluation_requests(items, spec.emotions)
         label_sessions: list[Any] = []
         phases: list[dict[str, Any]] = []
         training: list[dict[str, Any]] = []
@@ -349,30 +321,15 @@ def run_one(spec: RunSpec, report: Reporter = NULL_REPORTER) -> dict[str, Any]:
             tick = time.perf_counter()
             queries = None
             if options_q is not None and s.combine_batches:
-                q_targets, q_tasks, q_seeds = select_queries(options_q)
-                planned = plan_trajectories(
-                    s.robot,
-                    [item.task for item in items] + q_tasks,
-                    evaluation_targets + q_targets,
-                    model,
-                    alpha=s.alpha,
-                    base_iterations=s.base_iterations,
-                    style_iterations=s.style_iterations,
-                    report=NULL_REPORTER,
-                )
-                evaluation_planned = planned[: len(items)]
-                queries = query_session(options_q, model, q_targets, q_seeds, planned[len(items) :])
+                q_targets, q_tasks, _ = select_queries(options_q)
+                requests = [
+                    PlanRequest(t, q, "query", phase) for t, q in zip(q_tasks, q_targets, strict=True)
+                ]
+                planned = plan(s.robot, evaluation + requests, model, s.plan)
+                stored = planned[: len(items)]
+                queries = query_session(options_q, planned[len(items) :])
             else:
-                evaluation_planned = plan_trajectories(
-                    s.robot,
-                    [item.task for item in items],
-                    evaluation_targets,
-                    model,
-                    alpha=s.alpha,
-                    base_iterations=s.base_iterations,
-                    style_iterations=s.style_iterations,
-                    report=NULL_REPORTER,
-                )
+                stored = plan(s.robot, evaluation, model, s.plan)
                 if options_q is not None:
                     queries = query.run(label_sessions, options_q, model=model)
             seconds = time.perf_counter() - tick
@@ -387,7 +344,6 @@ def run_one(spec: RunSpec, report: Reporter = NULL_REPORTER) -> dict[str, Any]:
                 }
             )
             tick = time.perf_counter()
-            stored = stored_evaluation_trajectories(robot, items, evaluation_planned, model)
             result = score(model, items, stored, evaluator, spec.emotions, s.tasks, spec.seed, options)
             timings["scoring_s"] += time.perf_counter() - tick
             phases.append({"round": phase, "queries": phase * s.batch, "evaluation": result.as_dict()})

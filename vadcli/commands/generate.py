@@ -3,26 +3,21 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
-import numpy as np
-
-from robots import load_robot
-from vadcli import defaults
-from vadcli.commands.query import plan_trajectories
 from vadcli.console import NULL_REPORTER, Reporter
 from vadcli.errors import InvalidOptionError
+from vadcli.planning import PlanRequest, PlanSettings, failed, plan, sample_tasks
 from vadcli.queries import QueryTarget
+from vadcli.registry import load_robot
 from vadcli.seeding import child_seed
-from vadcli.session.model import ModelRecord, Session, StoredTrajectory
+from vadcli.session.model import ModelRecord, Session
 from vadcli.types import VAD, Task
 
 
 @dataclass(frozen=True)
 class GenerateOptions:
-    alpha: float = defaults.ALPHA
-    base_iterations: int = defaults.BASE_ITERATIONS
-    style_iterations: int = defaults.STYLE_ITERATIONS
+    plan: PlanSettings = field(default_factory=PlanSettings)
     task_seed: int = 0
     tasks: int = 1
 
@@ -31,14 +26,9 @@ class GenerateOptions:
             raise InvalidOptionError(f"--tasks must be positive, got {self.tasks}")
 
 
-def sample_tasks(robot_name: str, seed: int, count: int, name: str = "generate-task") -> list[Task]:
-    robot = load_robot(robot_name)
-    seeds = [child_seed(seed, name, i) for i in range(count)]
-    tasks = []
-    for s in seeds:
-        task = robot.sample_task(np.random.default_rng(s))
-        tasks.append(Task(robot=task.robot, params=task.params, seed=s))
-    return tasks
+def random_tasks(robot_name: str, seed: int, count: int, name: str = "generate-task") -> list[Task]:
+    """``count`` random tasks of the robot, the i-th from ``child_seed(seed, name, i)``."""
+    return sample_tasks(load_robot(robot_name), [child_seed(seed, name, i) for i in range(count)])
 
 
 def run(
@@ -53,36 +43,21 @@ def run(
     """One trajectory per (task, target): every target on every task."""
     robot = load_robot(model.robot)
     if tasks is None:
-        tasks = sample_tasks(model.robot, options.task_seed, options.tasks)
-    for task in tasks:
-        robot.validate_task(task)
+        tasks = random_tasks(model.robot, options.task_seed, options.tasks)
     pairs = [(task, target) for target in targets for task in tasks]
-    trajectories = plan_trajectories(
+    items = plan(
         model.robot,
-        [p[0] for p in pairs],
-        [p[1] for p in pairs],
+        [PlanRequest(task, target, origin) for task, target in pairs],
         model,
-        alpha=options.alpha,
-        base_iterations=options.base_iterations,
-        style_iterations=options.style_iterations,
+        options.plan,
         report=report,
         description=f"optimising {len(pairs)} trajectories",
     )
-    items = [
-        StoredTrajectory(
-            trajectory=traj,
-            features=robot.features(traj),
-            origin=origin,
-            seed=task.seed if task.seed is not None else -1,
-            method=model.method,
-            model_hash=model.sha256,
-            target_name=target.name,
+    missed = failed(items)
+    if missed:
+        report.warn(
+            f"{len(missed)} of {len(items)} trajectories do not meet the success constraint (flagged)"
         )
-        for traj, (task, target) in zip(trajectories, pairs, strict=True)
-    ]
-    failed = sum(1 for t in trajectories if t.solve is not None and not t.solve.success)
-    if failed:
-        report.warn(f"{failed} of {len(items)} trajectories do not meet the success constraint (flagged)")
     session = Session(robot=model.robot, robot_spec=robot.spec.as_dict())
     return session.with_trajectories(items).with_history(
         origin,

@@ -12,9 +12,9 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from robots import load_robot
 from vadcli.console import NULL_REPORTER, Reporter
 from vadcli.errors import InvalidInputError, PreconditionError
+from vadcli.registry import load_robot
 from vadcli.session.model import Label, Session, now_iso
 from vadcli.types import VAD
 

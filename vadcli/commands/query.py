@@ -7,16 +7,13 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from robots import load_robot
-from robots.base import TorchRobot
-from vadcli import defaults
 from vadcli.console import NULL_REPORTER, Reporter
 from vadcli.errors import InvalidInputError, InvalidOptionError
-from vadcli.model.style_net import StyleTerm
-from vadcli.queries import STRATEGIES, QueryTarget, select_targets
+from vadcli.planning import PlanRequest, PlanSettings, failed, plan, sample_tasks
+from vadcli.queries import STRATEGIES, select_targets
+from vadcli.registry import check_robot_name, load_robot
 from vadcli.seeding import child_seed, stream
-from vadcli.session.model import ModelRecord, Session, StoredTrajectory
-from vadcli.types import Task, Trajectory
+from vadcli.session.model import ModelRecord, Session
 
 
 @dataclass(frozen=True)
@@ -27,9 +24,7 @@ class QueryOptions:
     seed: int = 0
     round: int | None = None
     """Defaults to one more than the largest round in the label files."""
-    alpha: float = defaults.ALPHA
-    base_iterations: int = defaults.BASE_ITERATIONS
-    style_iterations: int = defaults.STYLE_ITERATIONS
+    plan: PlanSettings = field(default_factory=PlanSettings)
     evaluation_emotions: int = 6
     lexicon: str | None = None
     emotive_threshold: float = 0.7
@@ -37,58 +32,13 @@ class QueryOptions:
     extra: dict[str, object] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        check_robot_name(self.robot)
         if self.batch <= 0:
             raise InvalidOptionError(f"--batch must be positive, got {self.batch}")
         if self.strategy not in STRATEGIES:
             raise InvalidOptionError(
                 f"--strategy must be one of {', '.join(STRATEGIES)}, got {self.strategy!r}"
             )
-
-
-def plan_trajectories(
-    robot_name: str,
-    tasks: Sequence[Task],
-    targets: Sequence[QueryTarget],
-    model: ModelRecord,
-    *,
-    alpha: float,
-    base_iterations: int,
-    style_iterations: int,
-    report: Reporter,
-    description: str = "optimising",
-) -> list[Trajectory]:
-    """Optimise one trajectory per (task, target) with the model's style cost, batched."""
-    from vadcli.model.records import style_term
-
-    robot = load_robot(robot_name)
-    effective_alpha = alpha * float(getattr(robot, "alpha_unit", 1.0))
-    terms = [style_term(model, t.vad, effective_alpha, t.name) for t in targets]
-    if robot.spec.backend == "torch":
-        from vadcli.optim.shooting import PlanOptions, plan
-
-        options = PlanOptions(
-            alpha=alpha,
-            base_iterations=base_iterations,
-            style_iterations=style_iterations,
-            restarts=defaults.RESTARTS,
-        )
-        with report.progress(description, total=1.0) as bar:
-
-            def progress(done: int, total: int) -> None:
-                bar.update(done, total)
-
-            torch_robot: TorchRobot = robot  # type: ignore[assignment]
-            return plan(torch_robot, tasks, terms, options, progress=progress)
-    from vadcli.optim.collocation import CollocationOptions, plan_cassie
-
-    options_c = CollocationOptions(
-        max_iter_base=max(base_iterations, 1), max_iter_style=max(style_iterations, 1)
-    )
-    with report.progress(description, total=len(tasks)) as bar:
-        styles: list[StyleTerm | None] = list(terms)
-        return list(
-            plan_cassie(robot, list(tasks), styles, options_c, progress=lambda d, t: bar.update(d, t))  # type: ignore[arg-type]
-        )
 
 
 def run(
@@ -126,41 +76,25 @@ def run(
         evaluation=evaluation,
     )
     task_seeds = [child_seed(seed, "task", round_index, i) for i in range(options.batch)]
-    tasks = [
-        Task(robot=t.robot, params=t.params, seed=s)
-        for t, s in ((robot.sample_task(np.random.default_rng(s)), s) for s in task_seeds)
-    ]
+    tasks = sample_tasks(robot, task_seeds)
     if model is None:
         from vadcli.model.records import untrained_model
 
         model = untrained_model(robot, seed)
         report.info("no model given: queries use an untrained (randomly initialised) network, as in round 1")
-    trajectories = plan_trajectories(
+    items = plan(
         robot.spec.name,
-        tasks,
-        targets,
+        [
+            PlanRequest(task, target, "query", round_index)
+            for task, target in zip(tasks, targets, strict=True)
+        ],
         model,
-        alpha=options.alpha,
-        base_iterations=options.base_iterations,
-        style_iterations=options.style_iterations,
+        options.plan,
         report=report,
         description=f"round {round_index + 1}: optimising {options.batch} queries",
     )
-    items = [
-        StoredTrajectory(
-            trajectory=traj,
-            features=robot.features(traj),
-            origin="query",
-            round=round_index,
-            seed=task_seeds[i],
-            method=model.method,
-            model_hash=model.sha256,
-            target_name=targets[i].name,
-        )
-        for i, traj in enumerate(trajectories)
-    ]
-    failed = [i for i, t in enumerate(trajectories) if t.solve is not None and not t.solve.success]
-    if failed:
-        report.warn(f"{len(failed)} of {len(items)} queries do not meet the success constraint: {failed}")
+    missed = failed(items)
+    if missed:
+        report.warn(f"{len(missed)} of {len(items)} queries do not meet the success constraint: {missed}")
     session = Session(robot=robot.spec.name, robot_spec=robot.spec.as_dict())
     return session.with_trajectories(items).with_history("query", options=asdict(options), seed=seed)

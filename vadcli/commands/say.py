@@ -2,15 +2,15 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 from lexicon.text import TextVAD, text_to_vad
-from robots import load_robot
-from vadcli import defaults
 from vadcli.commands import generate
 from vadcli.console import NULL_REPORTER, Reporter
+from vadcli.planning import PlanSettings
 from vadcli.queries import QueryTarget
+from vadcli.registry import check_robot_name, load_robot
 from vadcli.session.model import ModelRecord, Session
 from vadcli.types import Task
 
@@ -19,9 +19,11 @@ from vadcli.types import Task
 class SayOptions:
     robot: str = "vacuumbot"
     task_seed: int = 0
-    alpha: float = defaults.ALPHA
-    style_iterations: int = defaults.STYLE_ITERATIONS
+    plan: PlanSettings = field(default_factory=PlanSettings)
     lexicon: str | None = None
+
+    def __post_init__(self) -> None:
+        check_robot_name(self.robot)
 
 
 def run(
@@ -47,9 +49,7 @@ def run(
             f"a {model.method} model only knows evaluation emotions by name, not {text!r}"
         )
     target = QueryTarget(vad=mapped.vad, name=name)
-    gen_options = generate.GenerateOptions(
-        alpha=options.alpha, style_iterations=options.style_iterations, task_seed=options.task_seed
-    )
+    gen_options = generate.GenerateOptions(plan=options.plan, task_seed=options.task_seed)
     session = generate.run(
         model, [target], gen_options, tasks=[task] if task else None, origin="say", report=report
     )

@@ -17,11 +17,11 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import torch
 
-from robots import load_robot
 from vadcli.console import NULL_REPORTER, Reporter
 from vadcli.errors import InvalidOptionError, PreconditionError
 from vadcli.model.records import METHODS, default_architecture
 from vadcli.model.style_net import StyleNet, pad_features
+from vadcli.registry import load_robot
 from vadcli.seeding import child_seed
 from vadcli.session.model import ModelRecord, Session, merge_sessions
 

@@ -1,6 +1,6 @@
 """Motion files for any robot: MP4 video (imageio-ffmpeg's bundled ffmpeg), GIF and PNG frame strips.
 
-VacuumBot (and Cassie, once ``vadcli.render.cassie`` exists) use their own Pillow renderers with a
+Robots whose registry entry names a renderer (VacuumBot, Cassie) use its Pillow drawings with a
 caption band; other robots fall back to the labeller's drawings (``terminal_render.drawer_for``).
 """
 
@@ -23,17 +23,10 @@ MOTION_SUFFIXES = (".gif", ".png", ".mp4")
 
 
 def _own_renderer(robot: str) -> object | None:
-    if robot == "vacuumbot":
-        from vadcli.render import vacuumbot
+    """The robot's Pillow renderer module (its registry entry's), or None."""
+    from vadcli.registry import entry_for
 
-        return vacuumbot
-    if robot == "cassie":
-        try:
-            from vadcli.render import cassie  # type: ignore[attr-defined]
-        except ImportError:
-            return None
-        return cassie
-    return None
+    return entry_for(robot).renderer_module()
 
 
 def motion_frames(
@@ -115,13 +108,15 @@ def write_motion(trajectory: Trajectory, path: str | Path, *, caption: str | Non
             function(trajectory, target, caption=caption)
             return target
         if suffix == ".gif":
-            return _write_gif(trajectory, target, caption)
-        return _write_strip(trajectory, target, caption)
+            return write_gif(trajectory, target, caption=caption)
+        return write_strip(trajectory, target, caption=caption)
     except OSError as error:
         raise OutputError(f"{target}: cannot write ({error.strerror or error})") from None
 
 
-def _write_gif(trajectory: Trajectory, target: Path, caption: str | None) -> Path:
+def write_gif(trajectory: Trajectory, path: str | Path, *, caption: str | None = None) -> Path:
+    """An animated GIF drawn by the generic drawer of the robot (``terminal_render.drawer_for``)."""
+    target = Path(path)
     fps = 20.0
     images = motion_frames(trajectory, fps=fps, size=(480, 160), caption=caption)
     durations = [round(1000 / fps)] * len(images)
@@ -131,7 +126,11 @@ def _write_gif(trajectory: Trajectory, target: Path, caption: str | None) -> Pat
     )
 
 
-def _write_strip(trajectory: Trajectory, target: Path, caption: str | None, count: int = 6) -> Path:
+def write_strip(
+    trajectory: Trajectory, path: str | Path, *, caption: str | None = None, count: int = 6
+) -> Path:
+    """A PNG strip of ``count`` frames drawn by the generic drawer of the robot."""
+    target = Path(path)
     drawer = drawer_for(trajectory.task.robot)
     size = (480, 160)
     times = np.linspace(0.0, trajectory.duration_s, count)

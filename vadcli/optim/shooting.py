@@ -39,8 +39,8 @@ StyleFunction = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tenso
 
 @dataclass(frozen=True)
 class PlanOptions:
-    alpha: float = 1000.0
-    """Weight of the style cost against the base cost (mean |u|, at most 1)."""
+    """The optimiser's own settings; the style weight α comes with each StyleTerm (vadcli.planning)."""
+
     base_iterations: int = 100
     style_iterations: int = 300
     learning_rate: float = 0.01
@@ -58,8 +58,6 @@ class PlanOptions:
     """Stop a stage when no trajectory improved its best objective by this fraction over check_every."""
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.alpha) and self.alpha >= 0):
-            raise InvalidOptionError(f"--alpha must be a non-negative number, got {self.alpha}")
         if self.base_iterations < 0 or self.style_iterations < 0:
             raise InvalidOptionError("iteration limits must be non-negative")
         if not (self.learning_rate > 0 and math.isfinite(self.learning_rate)):
@@ -390,23 +388,17 @@ def _plan_once(
 
 
 def _default_rollout(robot: TorchRobot) -> tuple[Callable[..., torch.Tensor], Callable[[], Any] | None]:
-    """The robot's fastest differentiable rollout, and a probe factory when it supports one."""
-    if robot.spec.name == "vacuumbot":
-        from robots.vacuumbot.fast_rollout import Probe, fast_rollout
+    """The robot's fastest differentiable rollout (its registry entry's), and a probe factory when it
+    supports one."""
+    from vadcli.registry import entry_for
 
-        parameters = robot.parameters  # type: ignore[attr-defined]
+    factory = entry_for(robot.spec.name).rollout
+    if factory is None:
+        return robot.rollout, None
+    from vadcli.registry import resolve
 
-        def rollout(
-            initial: torch.Tensor,
-            controls: torch.Tensor,
-            dt: torch.Tensor,
-            active: torch.Tensor,
-            probe: Any = None,
-        ) -> torch.Tensor:
-            return fast_rollout(initial, controls, dt, active, parameters, probe)
-
-        return rollout, Probe
-    return robot.rollout, None
+    rollout, probe_factory = resolve(factory)(robot)
+    return rollout, probe_factory
 
 
 def _optimise(

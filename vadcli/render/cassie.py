@@ -61,6 +61,8 @@ BACKGROUND_RGB = (247, 244, 237)
 PANEL_RGB = (255, 253, 248)
 GRID_RGB = (228, 222, 210)
 BAND_RGB = (43, 45, 66)
+BAND_SHARE = 0.1
+"""Roughly the caption band's share of a frame's height (the terminal drawer cuts the band off)."""
 BAND_TEXT_RGB = (237, 242, 244)
 CONE_RGB = (244, 162, 97)
 KEEP_OUT_RGB = (252, 226, 204)

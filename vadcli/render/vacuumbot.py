@@ -38,6 +38,8 @@ BACKGROUND_RGB = (247, 244, 237)
 GROUND_RGB = (233, 226, 211)
 FLOOR_RGB = (92, 84, 112)
 BAND_RGB = (43, 45, 66)
+BAND_SHARE = 0.12
+"""Roughly the caption band's share of a frame's height (the terminal drawer cuts the band off)."""
 BAND_TEXT_RGB = (237, 242, 244)
 TRACE_RGB = (168, 218, 220)
 SHADOW_RGB = (214, 206, 190)

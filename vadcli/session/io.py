@@ -20,7 +20,7 @@ import numpy as np
 
 from vadcli import __version__
 from vadcli.atomic import replacing
-from vadcli.errors import InvalidInputError, OutputError, SessionFileError
+from vadcli.errors import InvalidInputError, OutputError, PreconditionError, SessionFileError
 from vadcli.session import schema as S
 from vadcli.session.model import Label, ModelRecord, Session, StoredTrajectory, task_key
 from vadcli.types import VAD, SolveRecord, Task, Trajectory
@@ -37,6 +37,12 @@ class LoadedSession:
 
     def parent_record(self) -> dict[str, str]:
         return {"path": self.path, "sha256": self.sha256, "session_id": self.session.session_id}
+
+    def require_model(self) -> ModelRecord:
+        """The model this file holds; a PreconditionError naming the file when it holds none."""
+        if self.session.model is None:
+            raise PreconditionError(f"{self.path}: holds no model (make one with `vad train`)")
+        return self.session.model
 
 
 # ------------------------------------------------------------------------------------- reading

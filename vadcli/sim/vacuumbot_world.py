@@ -130,6 +130,11 @@ class ExecutionReport:
     substeps: int
     """Number of pymunk steps taken."""
 
+    @property
+    def success(self) -> bool:
+        """The executed plan still does the task (the registry's world contract)."""
+        return self.reached_dust
+
     def to_trajectory(self, plan: Trajectory) -> Trajectory:
         """The executed motion as a Trajectory on the plan's task, controls and time grid."""
         return Trajectory(

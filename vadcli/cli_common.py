@@ -1,0 +1,106 @@
+"""What every ``vad`` command-line module shares: option types, reading, writing and output rules.
+
+Importing this module is cheap (typer and vadcli's light modules only): option and usage errors are
+answered before torch, casadi or h5py are imported. The CLI modules (``cli``, ``cli_eval``,
+``cli_lexicon``, ``cli_lm``) import from here and never from each other.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from collections.abc import Sequence
+from dataclasses import replace
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Any
+
+import typer
+
+if TYPE_CHECKING:
+    from vadcli.console import RichReporter
+    from vadcli.planning import PlanSettings
+    from vadcli.session.io import LoadedSession
+    from vadcli.session.model import Session
+    from vadcli.types import Task
+
+Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="No human output on stderr.")]
+AsJson = Annotated[bool, typer.Option("--json", help="Print a JSON result on stdout.")]
+Output = Annotated[str, typer.Option("--output", "-o", help="Output session file ('-' for stdout).")]
+Seed = Annotated[int, typer.Option("--seed", help="Seed of every random choice (0 is a valid seed).")]
+Alpha = Annotated[float, typer.Option(help="Style weight against the base cost (in the robot's unit).")]
+BaseIterations = Annotated[int, typer.Option(help="Iteration cap of the base solve.")]
+StyleIterations = Annotated[int, typer.Option(help="Iteration cap of the style solve.")]
+Start = Annotated[float | None, typer.Option(help="VacuumBot start x (px), with --dust.")]
+Dust = Annotated[float | None, typer.Option(help="VacuumBot dust x (px), with --start.")]
+Goal = Annotated[str | None, typer.Option(help="Cassie goal X,Y (m), with --cones.")]
+Cones = Annotated[str | None, typer.Option(help="Cassie cones X1,Y1,X2,Y2,... (m), with --goal.")]
+Lexicon = Annotated[str | None, typer.Option(help="Word lexicon (default: the bundled Warriner norms).")]
+Robot = Annotated[str | None, typer.Option(help="Robot: vacuumbot, cassie, toy or an installed one.")]
+
+
+def check_robot(name: str | None) -> str | None:
+    """``name`` if registered (None passes); an UnknownRobotError before any heavy import otherwise."""
+    if name is None:
+        return None
+    from vadcli.registry import check_robot_name
+
+    return check_robot_name(name)
+
+
+def plan_settings(alpha: float, base_iterations: int, style_iterations: int) -> PlanSettings:
+    from vadcli.planning import PlanSettings
+
+    return PlanSettings(alpha=alpha, base_iterations=base_iterations, style_iterations=style_iterations)
+
+
+def explicit_task(robot: str, **values: Any) -> Task | None:
+    """The task given by the robot's task options (``start=.., dust=..``), or None when none is given."""
+    from vadcli.registry import entry_for
+
+    return entry_for(robot).make_task(values)
+
+
+def reporter(quiet: bool) -> RichReporter:
+    from vadcli.console import RichReporter
+
+    return RichReporter(quiet=quiet)
+
+
+def load(paths: Sequence[str]) -> list[LoadedSession]:
+    from vadcli.session.io import read_sessions
+
+    return read_sessions(list(paths))
+
+
+def write(session: Session, output: str, inputs: Sequence[str], parents: Sequence[LoadedSession]) -> None:
+    """Write ``session`` to ``output`` (atomically), recording this command line and its parents."""
+    from vadcli.session.io import write_session
+
+    history = list(session.history)
+    if history:
+        last = dict(history[-1])
+        last["argv"] = ["vad", *sys.argv[1:]]
+        last["parents"] = [p.parent_record() for p in parents]
+        history[-1] = last
+    write_session(replace(session, history=tuple(history)), output, inputs=inputs)
+
+
+def emit_json(data: Any) -> None:
+    sys.stdout.write(json.dumps(data, indent=2, default=float) + "\n")
+
+
+def check_output(output: str, inputs: Sequence[str], as_json: bool = False) -> None:
+    """Refuse outputs that cannot work: JSON and HDF5 both on stdout, HDF5 to a terminal, an input."""
+    from vadcli.errors import InvalidOptionError, OutputError
+
+    if output == "-" and as_json:
+        raise InvalidOptionError("--json and -o - both want stdout; write the session to a file")
+    if output == "-" and sys.stdout.isatty():
+        raise InvalidOptionError("refusing to write binary HDF5 to a terminal; use -o FILE or pipe it")
+    if output != "-":
+        for source in inputs:
+            same = source != "-" and Path(source).exists() and Path(output).exists()
+            if same and Path(source).resolve() == Path(output).resolve():
+                raise OutputError(
+                    f"{output}: refusing to overwrite an input file; choose another output path"
+                )

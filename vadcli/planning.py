@@ -1,0 +1,180 @@
+"""The one planning seam: ``plan(robot, requests, model, settings) -> list[StoredTrajectory]``.
+
+Every command that makes trajectories (query, generate, evaluate, say, demo, experiment) calls ``plan``.
+It turns each request's target into the model's style term with the style weight α in the robot's unit
+(``RobotEntry.alpha_unit``), hands the batch to the robot's planner (torch single shooting or CasADi
+collocation, named by the registry entry), and wraps each optimised trajectory as a ``StoredTrajectory``
+with its features and provenance. ``PlanSettings`` is the one home of α and the iteration caps; each
+trajectory records the α it was optimised with (``meta["alpha"]``) and its ``SolveRecord``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from vadcli import defaults
+from vadcli.console import NULL_REPORTER, Reporter
+from vadcli.errors import InvalidInputError, InvalidOptionError
+from vadcli.queries import QueryTarget
+from vadcli.registry import RobotEntry, entry_for
+
+if TYPE_CHECKING:
+    from robots.base import Robot
+    from vadcli.model.style_net import StyleTerm
+    from vadcli.session.model import ModelRecord, StoredTrajectory
+    from vadcli.types import Task, Trajectory
+
+Progress = Callable[[int, int], None]
+
+
+@dataclass(frozen=True)
+class PlanSettings:
+    """The style weight and the iteration caps of every planner (the command line's --alpha, ...)."""
+
+    alpha: float = defaults.ALPHA
+    """Style weight against the base cost, in the robot's unit (``RobotEntry.alpha_unit``)."""
+    base_iterations: int = defaults.BASE_ITERATIONS
+    """Iteration cap of the base solve (no style)."""
+    style_iterations: int = defaults.STYLE_ITERATIONS
+    """Iteration cap of the style solve, warm-started from the base solve."""
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.alpha) and self.alpha >= 0):
+            raise InvalidOptionError(f"--alpha must be a non-negative number, got {self.alpha}")
+        for name in ("base_iterations", "style_iterations"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise InvalidOptionError(
+                    f"--{name.replace('_', '-')} must be a whole number >= 0, got {value}"
+                )
+
+
+@dataclass(frozen=True)
+class PlanRequest:
+    """One trajectory to optimise: a task, the emotion to show, and where the result comes from."""
+
+    task: Task
+    target: QueryTarget
+    origin: str = "query"
+    """Recorded with the trajectory (``query``, ``generate``, ``say``, ``evaluate``)."""
+    round: int = -1
+    """The teaching round of a query (-1: not a query)."""
+
+
+def plan(
+    robot: str | RobotEntry,
+    requests: Sequence[PlanRequest],
+    model: ModelRecord,
+    settings: PlanSettings | None = None,
+    *,
+    report: Reporter = NULL_REPORTER,
+    description: str = "optimising",
+) -> list[StoredTrajectory]:
+    """Optimise one trajectory per request, all in one batch, with the model's style cost.
+
+    Trajectories come back in the order of ``requests``, each with its ``SolveRecord``; one that misses
+    the task's success constraint is flagged there (``success`` False), never passed off as solved.
+    """
+    from vadcli.session.model import StoredTrajectory
+
+    entry = robot if isinstance(robot, RobotEntry) else entry_for(robot)
+    settings = settings or PlanSettings()
+    if model.robot != entry.name:
+        raise InvalidInputError(f"the model is for robot {model.robot!r}, not {entry.name!r}")
+    robot_model = entry.load()
+    for request in requests:
+        robot_model.validate_task(request.task)
+    terms = style_terms(entry, model, [r.target for r in requests], settings.alpha)
+    tasks = [r.task for r in requests]
+    planner = _PLANNERS[entry.planner]
+    trajectories = planner(robot_model, tasks, terms, settings, report, description)
+    return [
+        StoredTrajectory(
+            trajectory=trajectory,
+            features=robot_model.features(trajectory),
+            origin=request.origin,
+            round=request.round,
+            seed=-1 if request.task.seed is None else int(request.task.seed),
+            method=model.method,
+            model_hash=model.sha256,
+            target_name=request.target.name,
+        )
+        for request, trajectory in zip(requests, trajectories, strict=True)
+    ]
+
+
+def style_terms(
+    entry: RobotEntry, model: ModelRecord, targets: Sequence[QueryTarget], alpha: float
+) -> list[StyleTerm]:
+    """The style term of each target (α in the robot's unit)."""
+    from vadcli.model.records import style_term
+
+    weight = alpha * entry.alpha_unit
+    return [style_term(model, target.vad, weight, target.name) for target in targets]
+
+
+def failed(items: Sequence[StoredTrajectory]) -> list[int]:
+    """Indices of the trajectories whose solve did not meet the task's success constraint."""
+    return [
+        i
+        for i, item in enumerate(items)
+        if item.trajectory.solve is not None and not item.trajectory.solve.success
+    ]
+
+
+def sample_tasks(robot: Robot, seeds: Sequence[int]) -> list[Task]:
+    """One task per seed from the robot's task distribution, each recording its seed."""
+    import numpy as np
+
+    from vadcli.types import Task
+
+    tasks = []
+    for seed in seeds:
+        task = robot.sample_task(np.random.default_rng(seed))
+        tasks.append(Task(robot=task.robot, params=task.params, seed=seed))
+    return tasks
+
+
+# ----------------------------------------------------------------------------------------- planners
+def _plan_by_shooting(
+    robot: Robot,
+    tasks: Sequence[Task],
+    terms: Sequence[StyleTerm],
+    settings: PlanSettings,
+    report: Reporter,
+    description: str,
+) -> list[Trajectory]:
+    from vadcli.optim.shooting import PlanOptions
+    from vadcli.optim.shooting import plan as shoot
+
+    options = PlanOptions(
+        base_iterations=settings.base_iterations,
+        style_iterations=settings.style_iterations,
+        restarts=defaults.RESTARTS,
+    )
+    with report.progress(description, total=1.0) as bar:
+        return shoot(robot, tasks, list(terms), options, progress=bar.update)  # type: ignore[arg-type]
+
+
+def _plan_by_collocation(
+    robot: Robot,
+    tasks: Sequence[Task],
+    terms: Sequence[StyleTerm],
+    settings: PlanSettings,
+    report: Reporter,
+    description: str,
+) -> list[Trajectory]:
+    from vadcli.optim.collocation import CollocationOptions, plan_cassie
+
+    options = CollocationOptions(
+        max_iter_base=settings.base_iterations, max_iter_style=settings.style_iterations
+    )
+    with report.progress(description, total=len(tasks)) as bar:
+        styles: list[StyleTerm | None] = list(terms)
+        return list(plan_cassie(robot, list(tasks), styles, options, progress=bar.update))  # type: ignore[arg-type]
+
+
+_PLANNERS = {"shooting": _plan_by_shooting, "collocation": _plan_by_collocation}
