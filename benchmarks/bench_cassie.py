@@ -52,7 +52,7 @@ def run(repeats: int, tasks: int = 20, phases: int | None = None, seed: int = 0)
 
     from robots.cassie import Cassie, CassieParameters
     from vadcli.model.style_net import Architecture, StyleNet, StyleTerm
-    from vadcli.optim.collocation import CollocationOptions, NLPCache, plan_cassie
+    from vadcli.optim.collocation import CollocationOptions, NLPCache, plan_collocation
 
     torch.set_num_threads(1)
     robot = Cassie(CassieParameters(phases=phases))
@@ -75,7 +75,7 @@ def run(repeats: int, tasks: int = 20, phases: int | None = None, seed: int = 0)
     converged = succeeded = lowered = solves = 0
     for _ in range(max(1, repeats)):
         wall, cpu = time.perf_counter(), time.process_time()
-        out = plan_cassie(robot, batch, styles, options, cache=cache)
+        out = plan_collocation(robot, batch, styles, options, cache=cache)
         batch_wall.append(time.perf_counter() - wall)
         batch_cpu.append(time.process_time() - cpu)
         for trajectory in out:
@@ -89,7 +89,7 @@ def run(repeats: int, tasks: int = 20, phases: int | None = None, seed: int = 0)
             converged += record.status == "converged" and base["status"] == "converged"
             succeeded += record.success and bool(base["success"])
             lowered += record.style_cost < float(base["style_cost"])
-    grids = sorted({key[2] for key in cache.problems})
+    grids = sorted({key.steps for key in cache.solvers})
     builds_per_grid = cache.build_time_s / max(1, len(grids))
     rows = [
         {

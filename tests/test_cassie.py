@@ -15,9 +15,8 @@ import pytest
 import torch
 from PIL import Image
 
-from robots import load_robot
-from robots.base import Robot
-from robots.cassie import Cassie
+from robots.base import Robot, RobotSpec
+from robots.cassie import Cassie, CassieParameters
 from robots.cassie.model import (
     CONE_RADIUS,
     HULL_A,
@@ -31,9 +30,11 @@ from robots.cassie.model import (
 from vadcli.errors import InvalidInputError
 from vadcli.model import casadi_net
 from vadcli.model.style_net import Architecture, StyleNet, StyleTerm
-from vadcli.optim.collocation import CollocationOptions, CollocationProblem, NLPCache, plan_cassie
+from vadcli.optim.collocation import CollocationOptions, NLPCache, Transcription, plan_collocation
+from vadcli.optim.collocation.solver import solve_record, status_name
+from vadcli.registry import load_robot
 from vadcli.render import cassie as render
-from vadcli.types import Trajectory
+from vadcli.types import Task, Trajectory
 
 ROBOT = Cassie()
 ARCHITECTURE = Architecture(feature_dim=12, waypoint_hidden=16, trajectory_hidden=32, kind="vad")
@@ -70,7 +71,7 @@ def tasks() -> list:
 def solved(cache: NLPCache, tasks: list) -> list[Trajectory]:
     """Task 0: base and style (sadness-like target); task 1: base only. One grid size."""
     style = StyleTerm(ARCHITECTURE, random_network(0), np.array([-0.972, -0.841, -0.964]), 1e5)
-    return plan_cassie(ROBOT, [tasks[0], tasks[0], tasks[1]], [None, style, None], OPTIONS, cache=cache)
+    return plan_collocation(ROBOT, [tasks[0], tasks[0], tasks[1]], [None, style, None], OPTIONS, cache=cache)
 
 
 # ------------------------------------------------------------------------------------- model
@@ -130,8 +131,6 @@ def test_sampler_follows_the_release_and_tasks_are_json() -> None:
     ],
 )
 def test_bad_tasks_are_rejected(params: dict) -> None:
-    from vadcli.types import Task
-
     with pytest.raises(InvalidInputError):
         ROBOT.validate_task(Task(robot="cassie", params=params))
 
@@ -141,7 +140,7 @@ def test_initial_guess_is_dynamically_consistent_and_finite_in_the_nlp(cache: NL
     values = ROBOT.constraint_values(guess)
     assert values["dynamics"].max() < 1e-9
     assert values["start"].max() == 0.0
-    problem = cache.get(ROBOT, guess.steps, ARCHITECTURE, OPTIONS, "style")
+    problem = cache.get(ROBOT, guess.steps, ARCHITECTURE, OPTIONS, "style").transcription
     weights = casadi_net.flatten_weights(ARCHITECTURE, random_network(0))
     lifted, shift = problem.lifted_start(ROBOT.features(guess), weights)
     parameters = problem.parameters(
@@ -194,10 +193,10 @@ def test_base_solve_converges_reaches_the_goal_and_violates_nothing(solved: list
 
 def test_the_nlp_is_built_once_per_grid_size(cache: NLPCache, solved: list[Trajectory], tasks: list) -> None:
     steps = ROBOT.intervals(tasks[0])
-    stages = [key[4] for key in cache.problems if key[2] == steps]
+    stages = [key.stage for key in cache.solvers if key.steps == steps]
     assert stages.count("base") == 1 and stages.count("style") == 1
     builds = cache.builds
-    plan_cassie(ROBOT, [tasks[1]], [None], OPTIONS, cache=cache)
+    plan_collocation(ROBOT, [tasks[1]], [None], OPTIONS, cache=cache)
     assert cache.builds == builds
 
 
@@ -230,7 +229,7 @@ def test_numpy_base_cost_matches_the_nlp_objective(solved: list[Trajectory]) -> 
 def test_a_sep_cost_network_is_minimised_too(cache: NLPCache, tasks: list) -> None:
     architecture = Architecture(12, 16, 32, "cost")
     style = StyleTerm(architecture, random_network(1, "cost"), None, 1e5)
-    result = plan_cassie(ROBOT, [tasks[1]], [style], OPTIONS, cache=cache)[0]
+    result = plan_collocation(ROBOT, [tasks[1]], [style], OPTIONS, cache=cache)[0]
     assert result.solve is not None and result.solve.success and result.target is None
     assert result.solve.style_cost < result.meta["base_solve"]["style_cost"]
 
@@ -249,37 +248,217 @@ def test_an_infeasible_task_is_flagged_not_passed_off(cache: NLPCache, tasks: li
     goal = ROBOT.goal(tasks[0])
     cones = [goal.tolist(), (-goal).tolist()]  # the goal is the centre of a cone
     impossible = ROBOT.make_task(goal, cones)
-    result = plan_cassie(ROBOT, [impossible], [None], OPTIONS, cache=cache)[0]
+    result = plan_collocation(ROBOT, [impossible], [None], OPTIONS, cache=cache)[0]
     assert result.solve is not None and not result.solve.success
     assert ROBOT.success_error(result) > 0.0
 
 
 def test_an_iteration_capped_solve_is_flagged(cache: NLPCache, tasks: list) -> None:
     capped = CollocationOptions(max_iter_base=1)
-    result = plan_cassie(ROBOT, [tasks[1]], [None], capped, cache=cache)[0]
+    result = plan_collocation(ROBOT, [tasks[1]], [None], capped, cache=cache)[0]
     assert result.solve is not None
     assert result.solve.status == "max_iterations" and not result.solve.success
     assert result.solve.iterations == 1
 
 
-def test_pool_hessian_matches_casadi_automatic_derivatives() -> None:
+class LineRobot:
+    """A point mass on a line (2 states, 1 control, task vector [start p, start v, goal]): a robot of
+    other sizes than Cassie's, to show that the transcription reads its sizes from the robot."""
+
+    spec = RobotSpec(
+        name="line",
+        backend="casadi",
+        state_names=("p", "v"),
+        control_names=("a",),
+        feature_names=("v", "dt"),
+        dt_bounds_s=(0.01, 1.0),
+        nominal_dt_s=0.1,
+        network_hidden=(4, 8),
+    )
+    parameters = ()
+    task_vector_names = ("start_p", "start_v", "goal")
+    state_low = np.array([-10.0, -2.0])
+    state_high = np.array([10.0, 2.0])
+    control_bound = 5.0
+    steps = 10
+    max_speed = 1.5
+
+    def task(self, goal: float) -> Task:
+        return Task(robot="line", params={"goal": goal})
+
+    def validate_task(self, task: Task) -> None:
+        if task.robot != "line":
+            raise InvalidInputError(f"not a line task: {task}")
+
+    def intervals(self, task: Task) -> int:
+        return self.steps
+
+    def time_bounds(self, task: Task) -> tuple[float, float]:
+        return 1.0, 4.0
+
+    def task_vector(self, task: Task) -> np.ndarray:
+        return np.array([0.0, 0.0, float(task.params["goal"])])
+
+    def initial_guess(self, task: Task) -> Trajectory:
+        steps = self.steps
+        return Trajectory(task, np.zeros((steps + 1, 2)), np.zeros((steps, 1)), np.full(steps, 0.2))
+
+    def features(self, trajectory: Trajectory) -> np.ndarray:
+        return np.stack([trajectory.states[1:, 1], trajectory.dts / 0.1], axis=1)
+
+    def success_error(self, trajectory: Trajectory) -> float:
+        return abs(float(trajectory.states[-1, 0]) - float(trajectory.task.params["goal"])) - 0.01
+
+    def constraint_violation(self, trajectory: Trajectory) -> float:
+        states, u, dt = trajectory.states, trajectory.controls[:, 0], trajectory.dts
+        p, v = states[:-1, 0], states[:-1, 1]
+        residual = np.concatenate([states[1:, 0] - p - dt * v - 0.5 * dt**2 * u, states[1:, 1] - v - dt * u])
+        return max(0.0, float(np.abs(residual).max()), float(np.max(np.abs(states[1:, 1]) - self.max_speed)))
+
+    def casadi_dynamics(self, knots: ca.SX, controls: ca.SX, dt: ca.SX) -> ca.SX:
+        before, after = knots[:, :-1], knots[:, 1:]
+        return ca.vertcat(
+            after[0, :] - before[0, :] - dt * before[1, :] - 0.5 * dt**2 * controls,
+            after[1, :] - before[1, :] - dt * controls,
+        )
+
+    def casadi_inequalities(self, knots: ca.SX, task_vector: ca.SX) -> dict[str, ca.SX]:
+        return {"speed": knots[1, 1:] ** 2 - self.max_speed**2}
+
+    def casadi_base_cost(self, duration: ca.SX, knots: ca.SX, controls: ca.SX, task_vector: ca.SX) -> ca.SX:
+        dt = duration / controls.shape[1]
+        return (
+            dt * ca.sumsqr(controls)
+            + 1e6 * (knots[0, -1] - task_vector[2]) ** 2
+            + 1e2 * knots[1, -1] ** 2
+            + duration
+        )
+
+    def casadi_features(self, waypoints: ca.SX, dt: ca.SX) -> ca.SX:
+        return ca.vertcat(waypoints[1, :], ca.repmat(dt / 0.1, 1, waypoints.shape[1])).T
+
+
+LINE = LineRobot()
+LINE_ARCHITECTURE = Architecture(feature_dim=2, waypoint_hidden=4, trajectory_hidden=8, kind="vad")
+
+
+@pytest.mark.parametrize(
+    ("robot", "architecture"),
+    [(Cassie(CassieParameters(phases=2)), ARCHITECTURE), (LINE, LINE_ARCHITECTURE)],
+    ids=["cassie", "line"],
+)
+def test_the_transcription_takes_its_sizes_from_the_robot(robot, architecture: Architecture) -> None:
+    states, controls = len(robot.spec.state_names), len(robot.spec.control_names)
+    task = LINE.task(1.0) if robot is LINE else robot.sample_task(np.random.default_rng(0))
+    task_vector = robot.task_vector(task)
+    guess = robot.initial_guess(task)
+    steps = guess.steps
+    for network in (None, architecture):
+        transcription = Transcription(robot, steps, network)
+        width = network.waypoint_hidden if network else 0
+        weights = np.zeros(casadi_net.weight_count(network) if network else 0)
+        assert (transcription.dimensions.states, transcription.dimensions.controls) == (states, controls)
+        assert transcription.dimensions.task == len(robot.task_vector_names) == task_vector.size
+        assert transcription.n_decision == 1 + steps * (states + controls) + 2 * width
+        assert transcription.n_equalities == steps * states + 2 * width
+        low, high = transcription.bounds(robot.time_bounds(task))
+        assert low.shape == high.shape == (transcription.n_decision,)
+        parameters = transcription.parameters(task_vector, 0.0, np.zeros(3), weights, np.zeros(width))
+        assert parameters.size == transcription.nlp["p"].numel()
+        again = transcription.unpack(transcription.pack(guess), task, parameters)
+        assert np.array_equal(again.states, guess.states) and np.array_equal(again.controls, guess.controls)
+        assert np.allclose(again.dts, guess.dts)
+    with pytest.raises(ValueError, match="task vector"):
+        transcription.parameters(task_vector[:-1], 0.0, np.zeros(3), weights, np.zeros(width))
+
+
+def test_a_robot_of_other_sizes_is_planned_base_and_style() -> None:
+    torch.manual_seed(0)
+    weights = StyleNet(LINE_ARCHITECTURE).weights()
+    style = StyleTerm(LINE_ARCHITECTURE, weights, np.array([0.5, -0.5, 0.5]), 10.0)
+    task = LINE.task(1.0)
+    base, styled = plan_collocation(LINE, [task, task], [None, style], OPTIONS, cache=NLPCache())
+    for trajectory in (base, styled):
+        assert trajectory.solve is not None
+        assert trajectory.solve.status == "converged" and trajectory.solve.success
+        assert trajectory.states.shape == (LINE.steps + 1, 2) and trajectory.controls.shape == (LINE.steps, 1)
+        assert np.array_equal(trajectory.states[0], LINE.task_vector(task)[:2])
+    assert styled.solve is not None and styled.solve.style_cost < styled.meta["base_solve"]["style_cost"]
+
+
+@pytest.mark.parametrize(
+    ("robot", "steps", "feature_dim", "hidden"),
+    [(ROBOT, 12, 12, (16, 32)), (LINE, 10, 2, (4, 8))],
+    ids=["cassie", "line"],
+)
+def test_pool_derivatives_match_casadi_automatic_derivatives(
+    robot, steps: int, feature_dim: int, hidden: tuple[int, int]
+) -> None:
     for kind in ("vad", "cost"):
-        architecture = Architecture(12, 16, 32, kind)  # type: ignore[arg-type]
-        problem = CollocationProblem(ROBOT, 12, architecture, OPTIONS, "style")
-        nlp = problem.nlp
+        architecture = Architecture(feature_dim, *hidden, kind)  # type: ignore[arg-type]
+        transcription = Transcription(robot, steps, architecture)
+        nlp = transcription.nlp
         lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", nlp["g"].numel())
         lagrangian = lam_f * nlp["f"] + ca.dot(lam_g, nlp["g"])
         reference = ca.Function(
-            "h", [nlp["x"], nlp["p"], lam_f, lam_g], [ca.triu(ca.hessian(lagrangian, nlp["x"])[0])]
+            "h",
+            [nlp["x"], nlp["p"], lam_f, lam_g],
+            [ca.triu(ca.hessian(lagrangian, nlp["x"])[0]), ca.jacobian(nlp["g"], nlp["x"])],
         )
         rng = np.random.default_rng(1)
-        x = 0.3 * rng.normal(size=problem.n_decision)
-        x[-16:] = rng.uniform(1.0, 5.0, 16)
+        x = 0.3 * rng.normal(size=transcription.n_decision)
+        x[-hidden[0] :] = rng.uniform(1.0, 5.0, hidden[0])
         p = rng.normal(size=nlp["p"].numel())
         lam = rng.normal(size=nlp["g"].numel())
-        ours = np.asarray(problem.solver.get_function("nlp_hess_l")(x, p, 0.7, lam))
-        theirs = np.asarray(reference(x, p, 0.7, lam))
-        assert np.abs(ours - theirs).max() <= 1e-12 * max(1.0, np.abs(theirs).max())
+        hessian, jacobian = (np.asarray(value) for value in reference(x, p, 0.7, lam))
+        ours = np.asarray(transcription.derivatives["hess_lag"](x, p, 0.7, lam))
+        assert np.abs(ours - hessian).max() <= 1e-12 * max(1.0, np.abs(hessian).max())
+        ours = np.asarray(transcription.derivatives["jac_g"](x, p)[1])
+        assert np.abs(ours - jacobian).max() <= 1e-12 * max(1.0, np.abs(jacobian).max())
+
+
+class _Checked:
+    """A robot stand-in whose numpy checks of the returned trajectory give fixed values."""
+
+    def __init__(self, violation: float = 0.0, success_error: float = -1.0) -> None:
+        self.violation, self.error = violation, success_error
+
+    def constraint_violation(self, trajectory: Trajectory) -> float:
+        return self.violation
+
+    def success_error(self, trajectory: Trajectory) -> float:
+        return self.error
+
+
+CONVERGED = {"return_status": "Solve_Succeeded", "success": True, "iter_count": 7}
+CAPPED = {"return_status": "Maximum_Iterations_Exceeded", "success": False, "iter_count": 3}
+
+
+@pytest.mark.parametrize(
+    ("robot", "stats", "finite", "status"),
+    [
+        (_Checked(), CAPPED, True, "max_iterations"),
+        (_Checked(), CONVERGED, False, "converged"),  # not finite: the warm start came back
+        (_Checked(violation=2e-6), CONVERGED, True, "converged"),
+        (_Checked(success_error=0.01), CONVERGED, True, "converged"),  # the goal was missed
+        (_Checked(), {}, True, "unknown"),
+    ],
+    ids=["capped", "not-finite", "violated", "goal-missed", "no-stats"],
+)
+def test_the_solver_never_reports_a_failure_as_a_success(robot, stats, finite: bool, status: str) -> None:
+    trajectory = LINE.initial_guess(LINE.task(1.0))
+    record = solve_record(robot, trajectory, stats, 1.0, 0.1, iterate_finite=finite, style_cost=float("nan"))
+    assert record.status == status and not record.success
+    assert record.constraint_violation == robot.violation and record.iterations == stats.get("iter_count", 0)
+    good = solve_record(_Checked(), trajectory, CONVERGED, 1.0, 0.1, iterate_finite=True, style_cost=0.5)
+    assert good.success and good.status == "converged" and good.style_cost == 0.5
+
+
+def test_only_solve_succeeded_is_called_converged() -> None:
+    assert status_name("Solve_Succeeded") == "converged"
+    others = ("Solved_To_Acceptable_Level", "Maximum_Iterations_Exceeded", "Infeasible_Problem_Detected")
+    assert [status_name(s) for s in others] == ["acceptable", "max_iterations", "infeasible"]
+    assert status_name("User_Requested_Stop") == "user_requested_stop"  # unknown: IPOPT's, lower-cased
 
 
 # ------------------------------------------------------------------------ casadi-torch parity

@@ -7,8 +7,7 @@ back end when it runs. Every VadError becomes one ``error: ...`` line on stderr 
 from __future__ import annotations
 
 import sys
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
@@ -33,6 +32,7 @@ from vadcli.cli_common import (
     explicit_task,
     load,
     plan_settings,
+    reported_errors,
     reporter,
     write,
 )
@@ -525,23 +525,6 @@ def _mount_sub_apps() -> None:
 _mount_sub_apps()
 
 
-@contextmanager
-def _errors() -> Iterator[None]:
-    from vadcli.errors import VadError
-
-    try:
-        yield
-    except VadError as error:
-        message = str(error).splitlines()[0] if str(error) else type(error).__name__
-        sys.stderr.write(f"error: {message}\n")
-        raise SystemExit(error.exit_code) from None
-    except KeyboardInterrupt:
-        sys.stderr.write("error: interrupted; every finished file is on disk, nothing half-written\n")
-        raise SystemExit(130) from None
-    except BrokenPipeError:
-        raise SystemExit(1) from None
-
-
 def _click_exceptions() -> tuple[Any, ...]:
     """Click's exception modules: typer >= 0.29 bundles its own copy of click, older ones use click."""
     import importlib
@@ -563,15 +546,30 @@ def _classes(modules: tuple[Any, ...], name: str) -> tuple[type[BaseException], 
     return tuple(getattr(m, name) for m in modules if isinstance(getattr(m, name, None), type))
 
 
+def _check_robot_first(argv: Sequence[str]) -> None:
+    """Answer an unknown ``--robot NAME`` before typer converts the other options (which imports
+    pydantic) and before the command imports its back end: a usage error must come at once."""
+    for index, word in enumerate(argv):
+        if word == "--":
+            return
+        if word.startswith("--robot="):
+            check_robot(word.split("=", 1)[1])
+        elif word == "--robot" and index + 1 < len(argv):
+            check_robot(argv[index + 1])
+
+
 def main(argv: Sequence[str] | None = None) -> None:
+    arguments = list(sys.argv[1:] if argv is None else argv)
+    with reported_errors():
+        _check_robot_first(arguments)
     modules = _click_exceptions()
     aborts = _classes(modules, "Abort")
     usage = _classes(modules, "ClickException")
     exits = _classes(modules, "Exit")
     help_requests = _classes(modules, "NoArgsIsHelpError")
-    with _errors():
+    with reported_errors():
         try:
-            code = app(args=list(argv) if argv is not None else None, prog_name="vad", standalone_mode=False)
+            code = app(args=arguments, prog_name="vad", standalone_mode=False)
         except aborts:
             raise KeyboardInterrupt from None
         except help_requests as error:

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import json
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
@@ -104,3 +105,22 @@ def check_output(output: str, inputs: Sequence[str], as_json: bool = False) -> N
                 raise OutputError(
                     f"{output}: refusing to overwrite an input file; choose another output path"
                 )
+
+
+@contextmanager
+def reported_errors() -> Iterator[None]:
+    """Every VadError as one ``error: ...`` line on stderr and its exit code; Ctrl-C as exit 130; a
+    closed pipe quietly. The one mapping of every ``vad`` command (and of sub-apps run on their own)."""
+    from vadcli.errors import VadError
+
+    try:
+        yield
+    except VadError as error:
+        message = str(error).splitlines()[0] if str(error) else type(error).__name__
+        sys.stderr.write(f"error: {message}\n")
+        raise SystemExit(error.exit_code) from None
+    except KeyboardInterrupt:
+        sys.stderr.write("error: interrupted; every finished file is on disk, nothing half-written\n")
+        raise SystemExit(130) from None
+    except BrokenPipeError:
+        raise SystemExit(1) from None

@@ -8,14 +8,14 @@ from __future__ import annotations
 
 import json
 import sys
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import typer
 
-from vadcli.errors import InvalidOptionError, VadError
+from vadcli.cli_common import reported_errors
+from vadcli.errors import InvalidOptionError
 
 if TYPE_CHECKING:
     from rich.console import Console
@@ -33,17 +33,6 @@ def _console() -> Console:
     from rich.console import Console
 
     return Console(stderr=True, highlight=False, soft_wrap=True)
-
-
-@contextmanager
-def _reported_errors() -> Iterator[None]:
-    """Turn a VadError into ``error: ...`` on stderr and the error's exit code."""
-    try:
-        yield
-    except VadError as error:
-        message = " ".join(str(error).split()) or type(error).__name__
-        typer.echo(f"error: {message}", err=True)
-        raise typer.Exit(error.exit_code) from None
 
 
 def _attribution_printer(console: Console) -> Callable[[str], None]:
@@ -76,7 +65,7 @@ def lookup_command(
 ) -> None:
     """Show a word's entry: the matched word, the rule used, its raw ratings and its VAD."""
     console = _console()
-    with _reported_errors():
+    with reported_errors():
         from lexicon import EVALUATION_EMOTIONS, load_lexicon
         from lexicon.words import fold_word
 
@@ -123,7 +112,7 @@ def add_command(
 ) -> None:
     """Register a lexicon file under a name, after checking that it loads."""
     console = _console()
-    with _reported_errors():
+    with reported_errors():
         if kind not in KIND_CHOICES:
             raise InvalidOptionError(f"--kind must be one of {', '.join(KIND_CHOICES)}, got {kind!r}")
         from rich.markup import escape
@@ -148,7 +137,7 @@ def add_command(
 @lexicon_app.command("remove")
 def remove_command(name: str = typer.Argument(..., help="A registered lexicon name.")) -> None:
     """Forget a registered lexicon (its file is left alone)."""
-    with _reported_errors():
+    with reported_errors():
         from lexicon import unregister_lexicon
 
         unregister_lexicon(name)
@@ -160,7 +149,7 @@ def list_command(
     json_output: bool = typer.Option(False, "--json", help="Print the lexicons as JSON on stdout."),
 ) -> None:
     """List the built-in lexicon and the ones you registered."""
-    with _reported_errors():
+    with reported_errors():
         from lexicon import load_warriner, registered_lexicons
         from lexicon.registry import index_path
 

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Any
 
 import typer
 
-from vadcli.errors import InvalidOptionError, OutputError, PreconditionError, VadError
+from vadcli.errors import InvalidOptionError, OutputError, PreconditionError
 
 if TYPE_CHECKING:
     from lexicon.sentence_train import TrainProgress
@@ -36,11 +36,6 @@ def _emobank(path: Path | None) -> Path:
     if not chosen.is_file():
         raise PreconditionError(f"EmoBank CSV not found at {chosen}; pass --emobank PATH or set VAD_EMOBANK")
     return chosen
-
-
-def _fail(exc: VadError) -> typer.Exit:
-    typer.echo(f"error: {exc}", err=True)
-    return typer.Exit(exc.exit_code)
 
 
 def _numbers(text: str, what: str = "layer numbers") -> tuple[int, ...]:
@@ -219,8 +214,6 @@ def train(
             meta = train_distilled(data, out, options, seeds, report)
         else:
             meta = train_sentence_model(_emobank(emobank), out, options, report=report)
-    except VadError as exc:
-        raise _fail(exc) from None
     finally:
         report.close()
     if as_json:
@@ -244,10 +237,7 @@ def evaluate(
     """Pearson r and MSE of the sentence model on an EmoBank split."""
     from lexicon.sentence_train import evaluate_sentence_model
 
-    try:
-        result = evaluate_sentence_model(_emobank(emobank), split=split, artefact=model)
-    except VadError as exc:
-        raise _fail(exc) from None
+    result = evaluate_sentence_model(_emobank(emobank), split=split, artefact=model)
     if as_json:
         typer.echo(json.dumps(result, indent=2))
         return
@@ -269,19 +259,16 @@ def baselines(
     from lexicon.sentence_train import evaluate_sentence_model, lexicon_baseline, ridge_baseline
 
     if split not in ("dev", "test"):
-        raise _fail(PreconditionError(f"--split must be dev or test, got {split!r}"))
+        raise InvalidOptionError(f"--split must be dev or test, got {split!r}")
     rows: list[tuple[str, dict[str, Any]]] = []
-    try:
-        data = _emobank(emobank)
-        rows.append(("Warriner word average", lexicon_baseline(data)[split]))
-        if ridge:
-            typer.echo("embedding EmoBank with the frozen encoder ...", err=True)
-            result = ridge_baseline(data)
-            rows.append((f"frozen MiniLM + ridge (a={result['alpha']:g})", result[split]))
-        shipped = evaluate_sentence_model(data, split=split)
-        rows.append((f"{shipped['model']} (shipped)", shipped))
-    except VadError as exc:
-        raise _fail(exc) from None
+    data = _emobank(emobank)
+    rows.append(("Warriner word average", lexicon_baseline(data)[split]))
+    if ridge:
+        typer.echo("embedding EmoBank with the frozen encoder ...", err=True)
+        result = ridge_baseline(data)
+        rows.append((f"frozen MiniLM + ridge (a={result['alpha']:g})", result[split]))
+    shipped = evaluate_sentence_model(data, split=split)
+    rows.append((f"{shipped['model']} (shipped)", shipped))
     if as_json:
         typer.echo(json.dumps({name: metrics for name, metrics in rows}, indent=2))
         return

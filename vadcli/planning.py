@@ -167,14 +167,14 @@ def _plan_by_collocation(
     report: Reporter,
     description: str,
 ) -> list[Trajectory]:
-    from vadcli.optim.collocation import CollocationOptions, plan_cassie
+    from vadcli.optim.collocation import CollocationOptions, plan_collocation
 
     options = CollocationOptions(
         max_iter_base=settings.base_iterations, max_iter_style=settings.style_iterations
     )
     with report.progress(description, total=len(tasks)) as bar:
         styles: list[StyleTerm | None] = list(terms)
-        return list(plan_cassie(robot, list(tasks), styles, options, progress=bar.update))  # type: ignore[arg-type]
+        return list(plan_collocation(robot, list(tasks), styles, options, progress=bar.update))  # type: ignore[arg-type]
 
 
 _PLANNERS = {"shooting": _plan_by_shooting, "collocation": _plan_by_collocation}

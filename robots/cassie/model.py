@@ -120,8 +120,15 @@ WORKSPACE = 1.5
 HEIGHT_CENTRE, HEIGHT_HALF_RANGE = 0.825, 0.175
 DT_SCALE = 0.1
 """dt feature = dt / 0.1 (dt lies in about [0.025, 0.105] s)."""
-TASK_VECTOR_SIZE = 12 + 2 + 2 * N_CONES
-"""CasADi task parameters: start state (12), goal (2), cone centres (2 per cone)."""
+TASK_VECTOR_NAMES = (
+    *(f"start_{name}" for name in STATE_NAMES),
+    "goal_x",
+    "goal_y",
+    *(f"cone{c}_{axis}" for c in range(N_CONES) for axis in ("x", "y")),
+)
+"""The NLP's task parameters (``task_vector``): the start state first, then the goal, then the cones."""
+GOAL_INDEX = TASK_VECTOR_NAMES.index("goal_x")
+CONES_INDEX = TASK_VECTOR_NAMES.index("cone0_x")
 
 # Gait-library command hull (anchor_cassie.md §2.1): per height, v_x range at v_y = 0, v_x range at
 # +-v_y, and v_y. Our own constants (the release's CSV is unlicensed); 6 vertices per height.
@@ -305,10 +312,8 @@ class Cassie:
         nominal_dt_s=NOMINAL_DT,
         network_hidden=(16, 32),
     )
-    alpha_unit = 100.0
-    """The style weight --alpha is given in units of the robot's base-cost scale: vad's default alpha
-    (1000) becomes the release's 1e5 for Cassie, whose base cost holds 1e3 * T and a 1e6 goal term."""
 
+    task_vector_names = TASK_VECTOR_NAMES
     state_low = STATE_LOW
     state_high = STATE_HIGH
     control_bound = CONTROL_BOUND
@@ -410,7 +415,7 @@ class Cassie:
         return state
 
     def task_vector(self, task: Task) -> FloatArray:
-        """The task as the NLP's parameters: start state (12), goal (2), cone centres (4)."""
+        """The task as the NLP's parameters (TASK_VECTOR_NAMES): start state, goal, cone centres."""
         return np.concatenate([self.initial_state(task), self.goal(task), self.cones(task).reshape(-1)])
 
     # ------------------------------------------------------------------------------ warm start
@@ -592,10 +597,9 @@ class Cassie:
         stance_x = ca.horzcat(*[feet_x[j] for j in columns])
         stance_y = ca.horzcat(*[feet_y[j] for j in columns])
         leg = (rows[0] - stance_x) ** 2 + (rows[1] - stance_y) ** 2 + rows[2] ** 2 - LEG_LENGTH**2
-        goal_end = 12 + 2
         cones = []
         for c in range(N_CONES):
-            cx, cy = task_vector[goal_end + 2 * c], task_vector[goal_end + 2 * c + 1]
+            cx, cy = task_vector[CONES_INDEX + 2 * c], task_vector[CONES_INDEX + 2 * c + 1]
             cones.append(1.0 - ((rows[0] - cx) ** 2 + (rows[1] - cy) ** 2) / CONE_RADIUS**2)
         return {
             "leg_length": leg,
@@ -610,7 +614,7 @@ class Cassie:
         rows = [knots[i, 1:] for i in range(12)]
         running = running_cost_terms(rows, ca.sum1(controls**2), p, _CasadiOps)
         final = knots[:, -1]
-        goal = task_vector[12:14]
+        goal = task_vector[GOAL_INDEX : GOAL_INDEX + 2]
         terminal = p.goal_weight * ca.sumsqr(final[:2] - goal)
         terminal += p.terminal_velocity_weight * ca.sumsqr(final[list(VELOCITY_ROWS)])
         return (dt / NOMINAL_DT) * ca.sum2(running) + p.time_weight * duration + terminal

@@ -1,0 +1,166 @@
+"""Planning: per query a base solve, then a style solve, on NLPs built once and cached."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Hashable
+from dataclasses import asdict, dataclass, field
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from vadcli.errors import InvalidInputError
+from vadcli.model import casadi_net
+from vadcli.model.style_net import Architecture, StyleTerm
+from vadcli.optim.collocation.problem import (
+    TARGET_SIZE,
+    CollocationRobot,
+    evaluate_style_cost,
+    style_target,
+)
+from vadcli.optim.collocation.solver import CollocationOptions, IpoptSolver, Solved, Stage
+from vadcli.optim.collocation.transcription import Transcription
+from vadcli.types import VAD, SolveRecord, Task, Trajectory
+
+
+class NLPKey(NamedTuple):
+    """What a built NLP depends on."""
+
+    robot: str
+    parameters: Hashable
+    steps: int
+    architecture: Architecture | None
+    stage: Stage
+    built_options: tuple[Any, ...]
+
+
+@dataclass
+class NLPCache:
+    """Built solvers (transcription + IPOPT) by robot, its parameters, grid size, architecture, stage
+    and the options that are built in."""
+
+    solvers: dict[NLPKey, IpoptSolver] = field(default_factory=dict)
+    builds: int = 0
+    build_time_s: float = 0.0
+
+    def get(
+        self,
+        robot: CollocationRobot,
+        steps: int,
+        architecture: Architecture | None,
+        options: CollocationOptions,
+        stage: Stage,
+    ) -> IpoptSolver:
+        key = NLPKey(type(robot).__name__, robot.parameters, steps, architecture, stage, options.built(stage))
+        solver = self.solvers.get(key)
+        if solver is None:
+            start = time.perf_counter()
+            transcription = Transcription(
+                robot, steps, architecture, options.lifting, exact_hessian=options.hessian == "exact"
+            )
+            solver = IpoptSolver(transcription, options, stage)
+            self.solvers[key] = solver
+            self.builds += 1
+            self.build_time_s += time.perf_counter() - start
+        return solver
+
+    def clear(self) -> None:
+        self.solvers.clear()
+        self.builds = 0
+        self.build_time_s = 0.0
+
+
+DEFAULT_CACHE = NLPCache()
+"""The process-wide cache ``plan_collocation`` uses unless given another."""
+
+
+def plan_collocation(
+    robot: CollocationRobot,
+    tasks: list[Task],
+    styles: list[StyleTerm | None],
+    options: CollocationOptions,
+    *,
+    progress: Callable[[int, int], None] | None = None,
+    cache: NLPCache | None = None,
+) -> list[Trajectory]:
+    """Optimise one trajectory per (task, style): base solve, then (if a style is given) style solve.
+
+    Each returned Trajectory's ``solve`` is the final stage's record; ``meta["base_solve"]`` holds the
+    base record as a dict (its ``style_cost`` scored under the query's style); ``target`` is the
+    style's target VAD (kind "vad"); ``meta["alpha"]`` the style's alpha. Base solutions are shared
+    between queries with the same task.
+    """
+    if len(tasks) != len(styles):
+        raise InvalidInputError(f"got {len(tasks)} tasks but {len(styles)} styles; they must pair up")
+    cache = DEFAULT_CACHE if cache is None else cache
+    feature_count = len(robot.spec.feature_names)
+    no_target = np.zeros(TARGET_SIZE)
+    bases: dict[str, Solved] = {}
+    out: list[Trajectory] = []
+    for index, (task, style) in enumerate(zip(tasks, styles, strict=True)):
+        robot.validate_task(task)
+        alpha = 0.0
+        weights = np.zeros(0)
+        target = no_target
+        if style is not None:
+            alpha = float(style.alpha)
+            if not (math.isfinite(alpha) and alpha >= 0):
+                raise InvalidInputError(f"alpha must be a finite number >= 0, got {alpha!r}")
+            if style.architecture.feature_dim != feature_count:
+                raise InvalidInputError(
+                    f"the network expects {style.architecture.feature_dim} features per waypoint, "
+                    f"the robot gives {feature_count}"
+                )
+            target = style_target(style)
+            weights = casadi_net.flatten_weights(style.architecture, style.weights)
+        steps = robot.intervals(task)
+        task_vector = robot.task_vector(task)
+        key = task.to_json()
+        base = bases.get(key)
+        if base is None:
+            solver = cache.get(robot, steps, None, options, "base")
+            transcription = solver.transcription
+            parameters = transcription.parameters(task_vector, 0.0, no_target, np.zeros(0), np.zeros(0))
+            warm_start = transcription.pack(robot.initial_guess(task))
+            base = solver.solve(robot, task, warm_start, parameters, None, np.zeros(0))
+            bases[key] = base
+        base_record = base.record
+        if style is not None:
+            base_record = SolveRecord(
+                **{
+                    **asdict(base.record),
+                    "style_cost": evaluate_style_cost(robot, base.trajectory, style, weights),
+                }
+            )
+        meta: dict[str, Any] = {"base_solve": asdict(base_record), "intervals": steps}
+        if base.note:
+            meta["base_note"] = base.note
+        if style is None:
+            final, record = base.trajectory, base_record
+        else:
+            solver = cache.get(robot, steps, style.architecture, options, "style")
+            transcription = solver.transcription
+            lifted, shift = transcription.lifted_start(robot.features(base.trajectory), weights)
+            parameters = transcription.parameters(task_vector, alpha, target, weights, shift)
+            warm_start = transcription.pack(base.trajectory, lifted)
+            solved = solver.solve(robot, task, warm_start, parameters, style, weights)
+            final, record = solved.trajectory, solved.record
+            meta["alpha"] = alpha
+            if solved.note:
+                meta["note"] = solved.note
+        vad = VAD.from_array(target) if style is not None and style.architecture.kind == "vad" else None
+        out.append(
+            Trajectory(
+                task=task,
+                states=final.states,
+                controls=final.controls,
+                dts=final.dts,
+                target=vad,
+                solve=record,
+                meta=meta,
+            )
+        )
+        if progress is not None:
+            progress(index + 1, len(tasks))
+    return out
