@@ -36,7 +36,7 @@ class ToyRobot:
         return Task(robot="toy", params={"goal": float(rng.uniform(0.5, 1.0))})
 
     def validate_task(self, task: Task) -> None:
-        if task.robot != "toy" or "goal" not in task.params:
+        if task.robot != self.spec.name or "goal" not in task.params:
             raise InvalidInputError(f"not a toy task: {task.params}")
 
     def horizon(self, task: Task) -> int:

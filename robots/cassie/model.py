@@ -362,7 +362,7 @@ class Cassie:
                         return self.make_task(goal, cones)
 
     def validate_task(self, task: Task) -> None:
-        if task.robot != "cassie":
+        if task.robot != self.spec.name:
             raise InvalidInputError(f"task is for robot {task.robot!r}, not cassie")
         params = task.params
         try:

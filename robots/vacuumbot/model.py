@@ -101,7 +101,7 @@ class VacuumBot:
                 return self.make_task(start, dust)
 
     def validate_task(self, task: Task) -> None:
-        if task.robot != "vacuumbot":
+        if task.robot != self.spec.name:
             raise InvalidInputError(f"task is for robot {task.robot!r}, not vacuumbot")
         try:
             start, dust = float(task.params["start_x"]), float(task.params["dust_x"])
