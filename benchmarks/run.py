@@ -174,13 +174,15 @@ def main() -> None:
         default=0,
         help="VacuumBot: batches checked in pymunk (more than --repeats)",
     )
-    parser.add_argument("--only", choices=("vacuumbot", "cassie", "language"), default=None)
+    parser.add_argument("--only", choices=("cli", "vacuumbot", "cassie", "language"), default=None)
     args = parser.parse_args()
     torch.set_num_threads(1)
     console = Console(width=150)
     console.print(
         f"machine: {platform.machine()}, {platform.processor() or 'cpu'}, torch {torch.__version__}, 1 thread"
     )
+    if args.only in (None, "cli"):
+        bench_optional(console, "benchmarks.bench_cli", args.repeats)
     if args.only in (None, "vacuumbot"):
         bench_vacuumbot(args.repeats, console, args.pymunk_batches)
     if args.only in (None, "cassie"):

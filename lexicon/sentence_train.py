@@ -19,7 +19,7 @@ import math
 import platform
 import re
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import numpy.typing as npt
 
+from lexicon.loaders import load_warriner
 from lexicon.sentence import (
     ARTEFACT_FORMAT,
     LORA_TARGETS,
@@ -41,6 +42,7 @@ from lexicon.sentence import (
     pool_hidden,
     torch_threads,
 )
+from lexicon.words import Lexicon
 from vadcli.atomic import replacing
 from vadcli.errors import InvalidInputError, InvalidOptionError, OutputError, PreconditionError
 
@@ -50,7 +52,6 @@ if TYPE_CHECKING:
 FloatArray = npt.NDArray[np.float64]
 DIMENSIONS = ("V", "A", "D")
 SPLITS = ("train", "dev", "test")
-WARRINER_PATH = Path(__file__).resolve().parent / "data" / "Ratings_Warriner_et_al.csv"
 LICENCE = "CC BY-SA 4.0 (derived from EmoBank, Buechel & Hahn 2017); encoder all-MiniLM-L6-v2 Apache-2.0"
 
 
@@ -286,6 +287,49 @@ def _pad(states: Sequence[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
     return hidden, mask
 
 
+def _layers_from(
+    encoder: Any, first: int, states: Sequence[torch.Tensor]
+) -> tuple[dict[int, torch.Tensor], torch.Tensor]:
+    """Run the encoder's layers ``first``.. on their cached inputs ``states`` (one (L_i, 384) each).
+
+    Returns the hidden states by index, ``first`` (the padded input) to 6, each (B, L, 384), and the
+    padding mask (B, L). Training and the parity check both go through here."""
+    hidden, mask = _pad(states)
+    additive = _additive_mask(mask)
+    outputs = {first: hidden}
+    for layer in range(first, len(encoder.encoder.layer)):
+        hidden = encoder.encoder.layer[layer](hidden, attention_mask=additive)
+        if isinstance(hidden, tuple):
+            hidden = hidden[0]
+        outputs[layer + 1] = hidden
+    return outputs, mask
+
+
+def _encoded_batches(
+    encoder: Any,
+    tokenizer: Any,
+    ids: list[list[int]],
+    rows: Sequence[int],
+    report: ProgressCallback,
+    message: str,
+) -> Iterator[tuple[list[int], tuple[torch.Tensor, ...], torch.Tensor]]:
+    """The encoder over the sentences ``rows``, 64 of similar length at a time (run it under
+    ``torch.inference_mode()``). Yields each batch's sentence numbers, its hidden states (embeddings
+    and every layer, each (B, L, 384)) and its attention mask (B, L); reports progress as "cache"."""
+    wanted = list(rows)
+    batches = [[wanted[j] for j in chunk] for chunk in _batches_by_length([len(ids[i]) for i in wanted], 64)]
+    for count, chunk in enumerate(batches, start=1):
+        batch = tokenizer.pad({"input_ids": [ids[i] for i in chunk]}, return_tensors="pt")
+        out = encoder(
+            input_ids=batch["input_ids"],
+            attention_mask=batch["attention_mask"],
+            output_hidden_states=True,
+        )
+        yield chunk, out.hidden_states, batch["attention_mask"]
+        if count % 20 == 0 or count == len(batches):
+            report(TrainProgress("cache", step=count, total_steps=len(batches), message=message))
+
+
 @dataclass
 class _Cache:
     """Per sentence: the input of the first adapted layer, and pooled features of frozen hidden states."""
@@ -313,28 +357,15 @@ def _build_cache(
     empty = torch.zeros(0, 384)
     states: list[torch.Tensor] = [empty] * n
     pooled = {i: torch.zeros(n, 384) for i in frozen}
-    wanted = list(rows)
-    batches = [[wanted[j] for j in chunk] for chunk in _batches_by_length([len(ids[i]) for i in wanted], 64)]
     encoder.eval()
     with torch.inference_mode():
-        for count, chunk in enumerate(batches, start=1):
-            batch = tokenizer.pad({"input_ids": [ids[i] for i in chunk]}, return_tensors="pt")
-            out = encoder(
-                input_ids=batch["input_ids"],
-                attention_mask=batch["attention_mask"],
-                output_hidden_states=True,
-            )
-            hidden = out.hidden_states
+        for chunk, hidden, mask in _encoded_batches(
+            encoder, tokenizer, ids, rows, report, "caching frozen layers"
+        ):
             for i in frozen:
-                pooled[i][chunk] = pool_hidden(hidden, batch["attention_mask"], options.pooling, (i,))
+                pooled[i][chunk] = pool_hidden(hidden, mask, options.pooling, (i,))
             for row, index in enumerate(chunk):
                 states[index] = hidden[first][row, : len(ids[index])].clone()
-            if count % 20 == 0 or count == len(batches):
-                report(
-                    TrainProgress(
-                        "cache", step=count, total_steps=len(batches), message="caching frozen layers"
-                    )
-                )
     return _Cache(first, states, pooled, [len(x) for x in ids])
 
 
@@ -395,14 +426,7 @@ class _Adapted:
         """z-score predictions (B, 3) of the sentences ``chunk`` from their cached states."""
         import torch
 
-        hidden, mask = _pad([cache.states[i] for i in chunk])
-        additive = _additive_mask(mask)
-        outputs: dict[int, torch.Tensor] = {cache.first: hidden}
-        for layer in range(cache.first, len(self.encoder.encoder.layer)):
-            hidden = self.encoder.encoder.layer[layer](hidden, attention_mask=additive)
-            if isinstance(hidden, tuple):
-                hidden = hidden[0]
-            outputs[layer + 1] = hidden
+        outputs, mask = _layers_from(self.encoder, cache.first, [cache.states[i] for i in chunk])
         parts = []
         for index in self.options.pool_layers:
             if index in cache.frozen_pooled:
@@ -445,12 +469,8 @@ def _check_parity(
         reference = encoder(
             input_ids=batch["input_ids"], attention_mask=batch["attention_mask"]
         ).last_hidden_state
-        hidden, mask = _pad([cache.states[i] for i in rows])
-        additive = _additive_mask(mask)
-        for layer in range(cache.first, len(encoder.encoder.layer)):
-            hidden = encoder.encoder.layer[layer](hidden, attention_mask=additive)
-            if isinstance(hidden, tuple):
-                hidden = hidden[0]
+        outputs, mask = _layers_from(encoder, cache.first, [cache.states[i] for i in rows])
+        hidden = outputs[len(encoder.encoder.layer)]
     valid = mask.bool()
     error = float((hidden[valid] - reference[valid]).abs().max())
     if error > 1e-3:
@@ -827,20 +847,11 @@ def encode_frozen(
     tokenizer, encoder = load_encoder()
     ids = _tokenize(tokenizer, texts, max_tokens)
     out = np.zeros((len(ids), 384 * len(pool_layers)))
-    batches = _batches_by_length([len(x) for x in ids], 64)
     with torch_threads(threads), torch.inference_mode():
-        for count, chunk in enumerate(batches, start=1):
-            batch = tokenizer.pad({"input_ids": [ids[i] for i in chunk]}, return_tensors="pt")
-            result = encoder(
-                input_ids=batch["input_ids"],
-                attention_mask=batch["attention_mask"],
-                output_hidden_states=True,
-            )
-            out[chunk] = pool_hidden(
-                result.hidden_states, batch["attention_mask"], "mean", pool_layers
-            ).numpy()
-            if count % 20 == 0 or count == len(batches):
-                report(TrainProgress("cache", step=count, total_steps=len(batches), message="embedding"))
+        for chunk, hidden, mask in _encoded_batches(
+            encoder, tokenizer, ids, range(len(ids)), report, "embedding"
+        ):
+            out[chunk] = pool_hidden(hidden, mask, "mean", pool_layers).numpy()
     return out
 
 
@@ -884,23 +895,21 @@ _WORD = re.compile(r"[a-z]+(?:'[a-z]+)?")
 _SUFFIXES = ("'s", "ies", "es", "s", "ed", "d", "ing", "ly")
 
 
-def _read_warriner(path: Path) -> dict[str, tuple[float, float, float]]:
-    if not path.is_file():
-        raise PreconditionError(f"Warriner CSV not found: {path}")
-    table: dict[str, tuple[float, float, float]] = {}
-    with path.open(newline="", encoding="utf-8") as handle:
-        for row in csv.DictReader(handle):
-            try:
-                triple = (float(row["V.Mean.Sum"]), float(row["A.Mean.Sum"]), float(row["D.Mean.Sum"]))
-            except (KeyError, TypeError, ValueError):
-                continue
-            table[row["Word"].strip().lower()] = triple
-    if not table:
-        raise InvalidInputError(f"{path} has no Word, V.Mean.Sum, A.Mean.Sum, D.Mean.Sum rows")
-    return table
+def _ratings_by_lowercase(lexicon: Lexicon) -> dict[str, tuple[float, float, float]]:
+    """The raw ratings keyed by lower-cased word. Of two entries that differ only in case ('tv', 'TV')
+    the later in the file answers here (``Lexicon.lookup`` prefers the lower-case one)."""
+    return {
+        word.lower(): (v, a, d) for word, (v, a, d) in zip(lexicon.words, lexicon.raw.tolist(), strict=True)
+    }
 
 
 def _lookup(word: str, table: dict[str, tuple[float, float, float]]) -> tuple[float, float, float] | None:
+    """The baseline's own suffix stripper, kept as it is so that its published numbers stay put.
+
+    It is not ``Lexicon.lookup`` (``lexicon.words.lemma_candidates``): on EmoBank the two answer
+    differently for 660 words, 2,794 of the 151,494 in its sentences (going: none / go; states:
+    stat / state; early: ear / none), and the baseline in docs/language.md would move (test mean
+    r .308 -> .316)."""
     if word in table:
         return table[word]
     for suffix in _SUFFIXES:
@@ -922,7 +931,7 @@ def lexicon_baseline(emobank_csv: Path, warriner_csv: Path | None = None) -> dic
     the averages into z-scores for the MSE (Pearson r does not depend on it).
     """
     data = read_emobank(Path(emobank_csv))
-    table = _read_warriner(Path(warriner_csv) if warriner_csv is not None else WARRINER_PATH)
+    table = _ratings_by_lowercase(load_warriner(warriner_csv))
     mean, std = data.train_stats()
     gold_z = (data.targets - mean) / std
     raw = np.full((len(data.texts), 3), np.nan)

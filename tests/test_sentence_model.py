@@ -89,6 +89,33 @@ def test_cli_reports_a_missing_emobank(tmp_path: Path) -> None:
     assert "EmoBank CSV not found" in result.output
 
 
+def test_lexicon_baseline_reads_the_loaders_warriner_but_keeps_its_own_suffix_rules() -> None:
+    from lexicon.loaders import load_warriner
+    from lexicon.sentence_train import _lookup, _ratings_by_lowercase
+
+    lexicon = load_warriner()
+    table = _ratings_by_lowercase(lexicon)
+    # Ten words are rated twice, differing in case; the baseline takes the later ('TV', not 'tv').
+    assert len(table) == len(lexicon) - 10
+    assert table["tv"] == tuple(lexicon.raw[lexicon.index("TV")].tolist()) != lexicon.lookup("tv").raw
+    # Its suffix rules, not Lexicon.lookup's (which would move the published baseline).
+    assert _lookup("states", table) == table["stat"] and lexicon.lookup("states").matched_word == "state"
+    assert _lookup("going", table) is None and lexicon.lookup("going").matched_word == "go"
+    assert _lookup("babies", table) == table["baby"] and _lookup("zzzzing", table) is None
+
+
+def test_lexicon_baseline_reproduces_the_published_numbers() -> None:
+    from lexicon.sentence_train import lexicon_baseline
+
+    if not EMOBANK.is_file():
+        pytest.skip(f"EmoBank not at {EMOBANK}")
+    result = lexicon_baseline(EMOBANK)
+    # docs/language.md: test .470 / .266 / .187, dev .400 / .177 / .116
+    assert result["test"]["pearson_r"] == {"V": 0.4698, "A": 0.2664, "D": 0.1869}
+    assert result["dev"]["pearson_r"] == {"V": 0.3996, "A": 0.1773, "D": 0.116}
+    assert result["word_coverage"] == 0.43 and result["sentences_without_known_word"] == 383
+
+
 @pytest.mark.slow
 def test_training_smoke_run_writes_a_loadable_artefact(tmp_path: Path) -> None:
     from lexicon.sentence import build_sentence_model

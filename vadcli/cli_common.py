@@ -7,9 +7,10 @@ answered before torch, casadi or h5py are imported. The CLI modules (``cli``, ``
 
 from __future__ import annotations
 
+import functools
 import json
 import sys
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
@@ -124,3 +125,14 @@ def reported_errors() -> Iterator[None]:
         raise SystemExit(130) from None
     except BrokenPipeError:
         raise SystemExit(1) from None
+
+
+def one_line_errors(command: Callable[..., None]) -> Callable[..., None]:
+    """A command that maps its errors itself (``reported_errors``), for sub-apps run on their own."""
+
+    @functools.wraps(command)
+    def wrapped(*args: Any, **kwargs: Any) -> None:
+        with reported_errors():
+            command(*args, **kwargs)
+
+    return wrapped

@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING, Any
 
 import typer
 
+from vadcli.cli_common import one_line_errors
 from vadcli.errors import InvalidOptionError, OutputError, PreconditionError
 
 if TYPE_CHECKING:
@@ -120,6 +121,7 @@ class _TrainDisplay:
 
 
 @lm_app.command("train")
+@one_line_errors
 def train(
     emobank: Path | None = typer.Option(None, "--emobank", help="emobank.csv (default: $VAD_EMOBANK)."),
     out: Path = typer.Option(
@@ -228,6 +230,7 @@ def train(
 
 
 @lm_app.command("evaluate")
+@one_line_errors
 def evaluate(
     emobank: Path | None = typer.Option(None, "--emobank", help="emobank.csv (default: $VAD_EMOBANK)."),
     split: str = typer.Option("test", "--split", help="train, dev or test."),
@@ -249,6 +252,7 @@ def evaluate(
 
 
 @lm_app.command("baselines")
+@one_line_errors
 def baselines(
     emobank: Path | None = typer.Option(None, "--emobank", help="emobank.csv (default: $VAD_EMOBANK)."),
     split: str = typer.Option("test", "--split", help="dev or test."),
