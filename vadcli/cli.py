@@ -282,6 +282,7 @@ def generate(
     goal: Goal = None,
     cones: Cones = None,
     alpha: Alpha = defaults.ALPHA,
+    base_iterations: BaseIterations = defaults.BASE_ITERATIONS,
     style_iterations: StyleIterations = defaults.STYLE_ITERATIONS,
     gif: Annotated[
         Path | None, typer.Option(help="Also write an animated GIF of the first trajectory.")
@@ -294,7 +295,7 @@ def generate(
     quiet: Quiet = False,
 ) -> None:
     """Optimise trajectories for a target emotion with a trained style model."""
-    settings = plan_settings(alpha, defaults.BASE_ITERATIONS, style_iterations)
+    settings = plan_settings(alpha, base_iterations, style_iterations)
     check_output(output, [model], as_json)
     from vadcli.commands.generate import GenerateOptions, resolve_target, run
 
@@ -457,10 +458,6 @@ def say(
     report = reporter(quiet)
     parents = load([model]) if model is not None else []
     record = parents[0].require_model() if parents else None
-    if record is not None and robot is not None and robot != record.robot:
-        from vadcli.errors import InvalidOptionError
-
-        raise InvalidOptionError(f"--robot {robot} contradicts the model, which is for robot {record.robot}")
     chosen = choose_robot(robot, [p.session for p in parents])
     task = explicit_task(chosen, start=start, dust=dust, goal=goal, cones=cones)
     options = SayOptions(robot=chosen, task_seed=task_seed, lexicon=lexicon)

@@ -89,8 +89,8 @@ def plan(
         robot_model.validate_task(request.task)
     terms = style_terms(entry, model, [r.target for r in requests], settings.alpha)
     tasks = [r.task for r in requests]
-    planner = _PLANNERS[entry.planner]
-    trajectories = planner(robot_model, tasks, terms, settings, report, description)
+    with report.progress(description, total=max(len(tasks), 1)) as bar:
+        trajectories = _PLANNERS[entry.planner](robot_model, tasks, terms, settings, bar.update)
     return [
         StoredTrajectory(
             trajectory=trajectory,
@@ -139,14 +139,20 @@ def sample_tasks(robot: Robot, seeds: Sequence[int]) -> list[Task]:
 
 
 # ----------------------------------------------------------------------------------------- planners
+Planner = Callable[
+    ["Robot", Sequence["Task"], Sequence["StyleTerm"], PlanSettings, Progress], list["Trajectory"]
+]
+"""(robot, tasks, style terms, settings, progress(done, total)) -> one optimised trajectory per task."""
+
+
 def _plan_by_shooting(
     robot: Robot,
     tasks: Sequence[Task],
     terms: Sequence[StyleTerm],
     settings: PlanSettings,
-    report: Reporter,
-    description: str,
+    progress: Progress,
 ) -> list[Trajectory]:
+    """Torch single shooting, the whole batch at once (progress in iterations)."""
     from vadcli.optim.shooting import PlanOptions
     from vadcli.optim.shooting import plan as shoot
 
@@ -155,8 +161,7 @@ def _plan_by_shooting(
         style_iterations=settings.style_iterations,
         restarts=defaults.RESTARTS,
     )
-    with report.progress(description, total=1.0) as bar:
-        return shoot(robot, tasks, list(terms), options, progress=bar.update)  # type: ignore[arg-type]
+    return shoot(robot, tasks, list(terms), options, progress=progress)  # type: ignore[arg-type]
 
 
 def _plan_by_collocation(
@@ -164,17 +169,16 @@ def _plan_by_collocation(
     tasks: Sequence[Task],
     terms: Sequence[StyleTerm],
     settings: PlanSettings,
-    report: Reporter,
-    description: str,
+    progress: Progress,
 ) -> list[Trajectory]:
+    """CasADi collocation with IPOPT, task by task (progress in trajectories)."""
     from vadcli.optim.collocation import CollocationOptions, plan_collocation
 
     options = CollocationOptions(
         max_iter_base=settings.base_iterations, max_iter_style=settings.style_iterations
     )
-    with report.progress(description, total=len(tasks)) as bar:
-        styles: list[StyleTerm | None] = list(terms)
-        return list(plan_collocation(robot, list(tasks), styles, options, progress=bar.update))  # type: ignore[arg-type]
+    styles: list[StyleTerm | None] = list(terms)
+    return plan_collocation(robot, list(tasks), styles, options, progress=progress)  # type: ignore[arg-type]
 
 
-_PLANNERS = {"shooting": _plan_by_shooting, "collocation": _plan_by_collocation}
+_PLANNERS: dict[str, Planner] = {"shooting": _plan_by_shooting, "collocation": _plan_by_collocation}

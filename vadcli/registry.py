@@ -14,6 +14,7 @@ module asks the entry (``entry_for(name)``, ``robot_entry(robot)``); it never co
 from __future__ import annotations
 
 import importlib
+import reprlib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from functools import cache
@@ -149,16 +150,25 @@ def parse_task_value(option: TaskOption, value: Any) -> Any:
 
 
 def _numbers(option: TaskOption, value: Any, count: int | None) -> list[float]:
+    """The numbers of a task option's value: text (``"2,1"``) or numbers, flat or nested."""
     import math
 
-    parts = [p for p in str(value).replace(" ", ",").split(",") if p]
     try:
-        numbers = [float(p) for p in parts]
-    except ValueError:
+        if isinstance(value, str):
+            numbers = [float(p) for p in value.replace(" ", ",").split(",") if p]
+        else:
+            numbers = [float(v) for v in _flat(value)]
+    except (TypeError, ValueError):
         raise InvalidOptionError(f"--{option.flag} needs numbers, got {value!r}") from None
     if not numbers or (count is not None and len(numbers) != count) or not all(map(math.isfinite, numbers)):
         raise InvalidOptionError(f"--{option.flag} needs finite numbers, got {value!r}")
     return numbers
+
+
+def _flat(value: Any) -> list[Any]:
+    if isinstance(value, str | bytes) or not hasattr(value, "__iter__"):
+        return [value]
+    return [number for part in value for number in _flat(part)]
 
 
 # --------------------------------------------------------------------------------- built-in robots
@@ -260,16 +270,27 @@ def _installed_entry(name: str) -> RobotEntry:
     point = next(p for p in _entry_points() if p.name == name)
     try:
         value = point.load()
+        # A callable entry point (a function returning the entry) runs here, inside the same guard.
+        entry = value() if callable(value) and not isinstance(value, RobotEntry) else value
     except Exception as error:  # a broken plug-in must not take vad down with a traceback
-        raise UnknownRobotError(f"robot {name!r} is installed but cannot be loaded: {error}") from None
-    entry = value() if callable(value) and not isinstance(value, RobotEntry) else value
+        raise UnknownRobotError(
+            f"robot {name!r} is installed but cannot be loaded (entry point {point.value}): "
+            f"{_first_line(error)}"
+        ) from None
     if not isinstance(entry, RobotEntry):
         raise UnknownRobotError(
-            f"robot {name!r}: entry point {point.value} gives a {type(entry).__name__}, not a RobotEntry"
+            f"robot {name!r}: entry point {point.value} gives {reprlib.repr(entry)} "
+            f"({type(entry).__name__}), not a RobotEntry"
         )
     if entry.name != name:
         raise UnknownRobotError(f"robot {name!r}: its entry point's RobotEntry is named {entry.name!r}")
     return entry
+
+
+def _first_line(error: BaseException) -> str:
+    """An exception as one line of text (its type when it has no message)."""
+    text = str(error).strip()
+    return text.splitlines()[0] if text else type(error).__name__
 
 
 _INSTANCES: dict[str, Robot] = {}
@@ -281,8 +302,11 @@ def _instance(entry: RobotEntry) -> Robot:
         return robot
     try:
         factory = resolve(entry.model)
-    except ModuleNotFoundError as error:
-        raise UnknownRobotError(f"robot {entry.name!r} is registered but not available: {error}") from None
+    except (ImportError, AttributeError) as error:  # a missing back end, or a misspelt "module:Class"
+        raise UnknownRobotError(
+            f"robot {entry.name!r} is registered but not available (model {entry.model}): "
+            f"{_first_line(error)}"
+        ) from None
     robot = factory()
     if robot.spec.name != entry.name:
         raise UnknownRobotError(f"robot {entry.name!r}: its model's spec is named {robot.spec.name!r}")

@@ -1,7 +1,10 @@
 """``vad label``: attach VAD labels to a session's unlabelled trajectories.
 
-Labellers: the simulated human (``--simulated``, the robot's perceive), or a CSV typed elsewhere
-(``--from-csv``: columns ``trajectory`` (uid or index) and ``valence,arousal,dominance``, or ``text``).
+One seam for whoever answers: ``run_answers(session, answer, options)`` asks ``answer(trajectory) ->
+VAD`` for each trajectory that needs a label (the simulated human is ``run_simulated``: the robot's
+``perceive``; a script or notebook passes its own function). Labels typed elsewhere come from a CSV
+(``--from-csv``: columns ``trajectory`` (uid or index) and ``valence,arousal,dominance``, or ``text``);
+the person at a terminal answers through ``vadcli.labeller``, which saves every answer at once.
 """
 
 from __future__ import annotations
@@ -16,10 +19,13 @@ from vadcli.console import NULL_REPORTER, Reporter
 from vadcli.errors import InvalidInputError, PreconditionError
 from vadcli.registry import load_robot
 from vadcli.session.model import Label, Session, now_iso
-from vadcli.types import VAD
+from vadcli.session.schema import LABEL_SOURCES
+from vadcli.types import VAD, Trajectory
 
 TextToVad = Callable[[str], tuple[VAD, str]]
 """text -> (VAD, backend description)"""
+Answer = Callable[[Trajectory], VAD]
+"""trajectory -> the labeller's VAD for it"""
 
 
 @dataclass(frozen=True)
@@ -29,23 +35,46 @@ class LabelOptions:
     """Label every trajectory again, not only the unlabelled ones."""
 
 
-def run_simulated(session: Session, options: LabelOptions, *, report: Reporter = NULL_REPORTER) -> Session:
-    robot = load_robot(session.robot)
+def run_answers(
+    session: Session,
+    answer: Answer,
+    options: LabelOptions,
+    *,
+    source: str = "human",
+    report: Reporter = NULL_REPORTER,
+    description: str = "labelling",
+) -> Session:
+    """Label the trajectories that need it (all of them with ``relabel``) with ``answer``'s VAD."""
+    if source not in LABEL_SOURCES:
+        raise InvalidInputError(f"label source must be one of {', '.join(LABEL_SOURCES)}, got {source!r}")
     todo = list(session.trajectories) if options.relabel else session.unlabelled()
     if not todo:
         raise PreconditionError("every trajectory in the session is already labelled (use --relabel)")
     labels = []
-    with report.progress("labelling (simulated human)", total=len(todo)) as bar:
+    with report.progress(description, total=len(todo)) as bar:
         for item in todo:
-            vad = robot.perceive(item.trajectory)
-            labels.append(Label(trajectory=item.uid, vad=vad, source="simulated", labeller=options.labeller))
+            vad = answer(item.trajectory)
+            if not isinstance(vad, VAD):
+                raise InvalidInputError(f"the labeller answered {vad!r} for {item.uid}, not a VAD")
+            labels.append(Label(trajectory=item.uid, vad=vad, source=source, labeller=options.labeller))
             bar.advance()
+    recorded: dict[str, object] = {"labeller": options.labeller}
+    recorded |= {"simulated": True} if source == "simulated" else {"source": source}
     return (
-        session.renewed()
-        .with_labels(labels)
-        .with_history(
-            "label", options={"labeller": options.labeller, "simulated": True, "count": len(labels)}
-        )
+        session.renewed().with_labels(labels).with_history("label", options=recorded | {"count": len(labels)})
+    )
+
+
+def run_simulated(session: Session, options: LabelOptions, *, report: Reporter = NULL_REPORTER) -> Session:
+    """The robot's simulated human labels the trajectories (its ``perceive``)."""
+    robot = load_robot(session.robot)
+    return run_answers(
+        session,
+        robot.perceive,
+        options,
+        source="simulated",
+        report=report,
+        description="labelling (simulated human)",
     )
 
 

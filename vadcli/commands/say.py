@@ -34,6 +34,12 @@ def run(
     task: Task | None = None,
     report: Reporter = NULL_REPORTER,
 ) -> tuple[Session, TextVAD]:
+    if model is not None and model.robot != options.robot:
+        from vadcli.errors import InvalidOptionError
+
+        raise InvalidOptionError(
+            f"robot {options.robot} contradicts the model, which is for robot {model.robot}"
+        )
     mapped = text_to_vad(text, lexicon=options.lexicon)
     for warning in mapped.warnings:
         report.warn(warning)
