@@ -63,3 +63,26 @@ def test_task_options_are_declared_by_the_registry_entries() -> None:
     assert entry_for("toy").make_task({}) is None
     task = entry_for("cassie").make_task({"goal": "2,1", "cones": "0.7,0.2,1.4,1.6"}, seed=5)
     assert task is not None and task.seed == 5 and task.params["cones"][1] == [1.4, 1.6]
+
+
+def test_any_task_option_can_be_typed_as_name_equals_value(tmp_path: Path) -> None:
+    out = tmp_path / "said.h5"
+    result = vad("say", "calm", "--task", "start=150", "--task", "dust=650", "-o", str(out), "--quiet")
+    assert result.returncode == 0, result.stderr.decode()
+    assert read_session(out).trajectories[0].trajectory.task.params == {"start_x": 150.0, "dust_x": 650.0}
+    one_line_error(vad("say", "calm", "--task", "start150"), "--task needs NAME=VALUE")
+    one_line_error(vad("say", "calm", "--start", "1", "--task", "start=2"), "given twice")
+    one_line_error(vad("say", "calm", "--task", "speed=3"), "--speed: not a task option of robot vacuumbot")
+
+
+def test_vad_robots_lists_each_registered_robot_with_its_parts() -> None:
+    import json
+
+    result = vad("robots", "--json")
+    assert result.returncode == 0
+    rows = {row["name"]: row for row in json.loads(result.stdout)["robots"]}
+    assert {"vacuumbot", "cassie", "toy"} <= set(rows)
+    assert rows["cassie"]["planner"] == "collocation" and rows["cassie"]["alpha_unit"] == 100.0
+    assert [o["name"] for o in rows["vacuumbot"]["task_options"]] == ["start", "dust"]
+    assert rows["vacuumbot"]["world"] and not rows["cassie"]["world"]
+    assert rows["cassie"]["exporters"] == ["motion-csv", "pelvis-csv"]

@@ -26,6 +26,7 @@ from vadcli.cli_common import (
     Seed,
     Start,
     StyleIterations,
+    TaskValues,
     check_output,
     check_robot,
     emit_json,
@@ -75,7 +76,10 @@ def query(
     output: Output,
     robot: Annotated[
         str | None,
-        typer.Option(help="Robot: vacuumbot, cassie, toy (default: the label/model files', else vacuumbot)."),
+        typer.Option(
+            help="Robot: vacuumbot, cassie, toy or an installed one, see `vad robots` "
+            "(default: the label/model files', else vacuumbot)."
+        ),
     ] = None,
     model: Annotated[
         str | None, typer.Option(help="Model file from `vad train` (default: untrained).")
@@ -281,6 +285,7 @@ def generate(
     dust: Dust = None,
     goal: Goal = None,
     cones: Cones = None,
+    task_values: TaskValues = None,
     alpha: Alpha = defaults.ALPHA,
     base_iterations: BaseIterations = defaults.BASE_ITERATIONS,
     style_iterations: StyleIterations = defaults.STYLE_ITERATIONS,
@@ -304,7 +309,7 @@ def generate(
     loaded = load([model])[0]
     record = loaded.require_model()
     target = resolve_target(emotion, vad, lexicon)
-    task = explicit_task(record.robot, start=start, dust=dust, goal=goal, cones=cones)
+    task = explicit_task(record.robot, task_values, start=start, dust=dust, goal=goal, cones=cones)
     session = run(record, [target], options, tasks=[task] if task else None, report=report)
     write(session, output, [model], [loaded])
     _export_pictures(session, gif, png, caption=f"{emotion or vad}")
@@ -441,6 +446,7 @@ def say(
     dust: Dust = None,
     goal: Goal = None,
     cones: Cones = None,
+    task_values: TaskValues = None,
     lexicon: Annotated[str | None, typer.Option(help="Lexicon for single words.")] = None,
     as_json: AsJson = False,
     quiet: Quiet = False,
@@ -459,7 +465,7 @@ def say(
     parents = load([model]) if model is not None else []
     record = parents[0].require_model() if parents else None
     chosen = choose_robot(robot, [p.session for p in parents])
-    task = explicit_task(chosen, start=start, dust=dust, goal=goal, cones=cones)
+    task = explicit_task(chosen, task_values, start=start, dust=dust, goal=goal, cones=cones)
     options = SayOptions(robot=chosen, task_seed=task_seed, lexicon=lexicon)
     session, mapped = run(message, options, model=record, task=task, report=report)
     summary = describe(session, mapped)
@@ -490,6 +496,37 @@ def say(
     )
     for path in outputs:
         report.info(f"wrote     {path}")
+
+
+@app.command()
+def robots(as_json: AsJson = False) -> None:
+    """List the registered robots (built in and installed): planner, task options, what they are."""
+    from vadcli.registry import entry_for, robot_names
+
+    rows = []
+    for name in robot_names():
+        entry = entry_for(name)
+        rows.append(
+            {
+                "name": name,
+                "planner": entry.planner,
+                "alpha_unit": entry.alpha_unit,
+                "task_options": [
+                    {"name": o.flag, "kind": o.kind, "help": o.help} for o in entry.task_options
+                ],
+                "renderer": entry.renderer is not None,
+                "world": entry.world is not None,
+                "exporters": sorted(entry.exporters),
+                "description": entry.description,
+            }
+        )
+    if as_json:
+        emit_json({"robots": rows})
+        return
+    for row in rows:
+        options = " ".join(f"--task {o['name']}=…" for o in row["task_options"]) or "none"
+        sys.stdout.write(f"{row['name']:<12} {row['planner']:<12} {row['description']}\n")
+        sys.stdout.write(f"{'':<12} task options: {options}\n")
 
 
 @app.command()

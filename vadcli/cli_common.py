@@ -38,6 +38,13 @@ Goal = Annotated[str | None, typer.Option(help="Cassie goal X,Y (m), with --cone
 Cones = Annotated[str | None, typer.Option(help="Cassie cones X1,Y1,X2,Y2,... (m), with --goal.")]
 Lexicon = Annotated[str | None, typer.Option(help="Word lexicon (default: the bundled Warriner norms).")]
 Robot = Annotated[str | None, typer.Option(help="Robot: vacuumbot, cassie, toy or an installed one.")]
+TaskValues = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--task",
+        help="A task option of the robot as NAME=VALUE (repeatable; any robot's, see `vad robots`).",
+    ),
+]
 
 
 def check_robot(name: str | None) -> str | None:
@@ -55,11 +62,22 @@ def plan_settings(alpha: float, base_iterations: int, style_iterations: int) -> 
     return PlanSettings(alpha=alpha, base_iterations=base_iterations, style_iterations=style_iterations)
 
 
-def explicit_task(robot: str, **values: Any) -> Task | None:
-    """The task given by the robot's task options (``start=.., dust=..``), or None when none is given."""
+def explicit_task(robot: str, pairs: Sequence[str] | None = None, **values: Any) -> Task | None:
+    """The task given by the robot's task options (``start=.., dust=..``, and ``--task NAME=VALUE``
+    pairs), or None when none is given."""
+    from vadcli.errors import InvalidOptionError
     from vadcli.registry import entry_for
 
-    return entry_for(robot).make_task(values)
+    given = {name: value for name, value in values.items() if value is not None}
+    for pair in pairs or ():
+        name, equals, value = pair.partition("=")
+        name = name.strip().removeprefix("--")
+        if not equals or not name:
+            raise InvalidOptionError(f"--task needs NAME=VALUE (e.g. --task goal=2,1), got {pair!r}")
+        if name in given:
+            raise InvalidOptionError(f"task option {name} is given twice")
+        given[name] = value.strip()
+    return entry_for(robot).make_task(given)
 
 
 def reporter(quiet: bool) -> RichReporter:

@@ -61,8 +61,9 @@ class RobotEntry:
     """Shooting only: a factory ``(robot) -> (rollout, probe_factory | None)`` of the robot's fastest
     differentiable rollout; without it the planner uses ``robot.rollout``."""
     renderer: str | None = None
-    """A module with ``draw_frame``, ``frames``, ``write_gif``, ``write_strip`` and ``BAND_RGB``;
-    without one, motions are drawn as state channels over time."""
+    """A module with ``draw_frame``, ``frames``, ``write_gif``, ``write_strip``, ``BAND_RGB`` and
+    ``BAND_SHARE`` (the caption band's colour and share of the height, which the terminal drawer cuts
+    off); without one, motions are drawn as state channels over time."""
     world: str | None = None
     """A function ``(trajectory) -> report`` that executes a plan in a physics world; the report has
     ``success`` (bool). None: the robot is not executed (its plans are its motions)."""
