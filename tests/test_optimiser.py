@@ -81,6 +81,15 @@ def test_a_trajectory_that_cannot_succeed_is_flagged_not_returned_as_solved() ->
     assert solve.status == "infeasible" and not solve.success and solve.constraint_violation > 1.0
 
 
+def test_a_warm_start_outside_the_control_box_is_projected_into_it() -> None:
+    robot = ToyRobot()  # its warm start asks for |u| up to 2 (goal up to 1 in one second)
+    task = robot.sample_task(np.random.default_rng(4))
+    assert np.abs(robot.initial_controls(task)).max() > 1.0
+    (unoptimised,) = plan(robot, [task], [None], PlanOptions(base_iterations=0, style_iterations=0))
+    assert np.abs(unoptimised.controls).max() <= 1.0
+    assert np.array_equal(np.abs(unoptimised.controls), np.ones_like(unoptimised.controls))
+
+
 def test_toy_robot_plans_with_the_generic_autograd_path() -> None:
     robot = ToyRobot()
     rng = np.random.default_rng(1)

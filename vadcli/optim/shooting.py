@@ -130,7 +130,9 @@ class _Batch:
         controls = torch.zeros(size, steps, len(robot.spec.control_names), dtype=torch.float64)
         for i, (task, horizon) in enumerate(zip(tasks, self.horizons, strict=True)):
             self.active[i, :horizon] = True
-            controls[i, :horizon] = torch.as_tensor(robot.initial_controls(task))
+            # The warm start is put inside the box |u| <= 1, so even an iterate of 0 iterations is a motion
+            # the robot can make.
+            controls[i, :horizon] = torch.as_tensor(robot.initial_controls(task)).clamp(-1.0, 1.0)
         self.initial = torch.as_tensor(np.stack([robot.initial_state(t) for t in tasks]))
         self.task_tensor = robot.task_tensor(self.tasks)
         self.initial_controls = controls
