@@ -503,7 +503,7 @@ def robots(as_json: AsJson = False) -> None:
     """List the registered robots (built in and installed): planner, task options, what they are."""
     from vadcli.registry import entry_for, robot_names
 
-    rows = []
+    rows: list[dict[str, Any]] = []
     for name in robot_names():
         entry = entry_for(name)
         rows.append(

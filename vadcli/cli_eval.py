@@ -292,9 +292,7 @@ def run_experiment(
     import time
 
     from vadcli.commands.experiment import (
-        ResultsFile,
         machine_load,
-        now_iso,
         read_results,
         run_sweep,
         settings_difference,
@@ -303,6 +301,7 @@ def run_experiment(
     )
     from vadcli.errors import Interrupted, InvalidOptionError, OutputError
     from vadcli.executors import RayExecutor, make_executor
+    from vadcli.session.model import ExperimentResults, RunResult, now_iso
 
     if target.is_dir():
         raise OutputError(f"{target}: is a directory")
@@ -317,8 +316,8 @@ def run_experiment(
                 f"{target} holds runs made with other settings ({'; '.join(differences)}); "
                 "use another -o, or --fresh to start over"
             )
-    contents = ResultsFile(
-        settings=config.settings,
+    contents = ExperimentResults(
+        settings=config.settings.as_dict(),
         results=dict(previous.results) if previous else {},
         sweeps=previous.sweeps if previous else (),
         **({"created_at": previous.created_at} if previous else {}),
@@ -335,7 +334,7 @@ def run_experiment(
     }
     started = time.perf_counter()
 
-    def save(results: dict[str, dict[str, Any]], status: str) -> None:
+    def save(results: dict[str, RunResult], status: str) -> None:
         sweep = {
             **record,
             "status": status,
@@ -346,9 +345,9 @@ def run_experiment(
         write_results(target, replace(contents, results=dict(results), sweeps=(*contents.sweeps, sweep)))
         write_csv(csv_file, results.values())
 
-    latest: dict[str, dict[str, Any]] = dict(contents.results)
+    latest: dict[str, RunResult] = dict(contents.results)
 
-    def on_result(_result: dict[str, Any], results: dict[str, dict[str, Any]]) -> None:
+    def on_result(_result: RunResult, results: dict[str, RunResult]) -> None:
         latest.update(results)
         save(latest, "running")
 

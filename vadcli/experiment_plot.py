@@ -7,12 +7,15 @@ matplotlib's object API on the Agg canvas (no pyplot, no display, no global stat
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 from vadcli.atomic import replacing
 from vadcli.errors import PreconditionError
+
+if TYPE_CHECKING:
+    from vadcli.session.model import RunResult
 
 METHOD_LABELS = {"ours": "Ours", "sep": "SEP", "sep-all": "SEP-ALL"}
 METHOD_COLOURS = {"ours": "#1f77b4", "sep": "#d62728", "sep-all": "#2ca02c"}
@@ -21,9 +24,9 @@ METRIC_LIMITS = {"quality": (3.0, 7.0), "top1": (0.0, 1.02), "top2": (0.0, 1.02)
 
 
 def draw_figure(
-    results: Iterable[Mapping[str, Any]], path: str | Path, *, title: str | None = None, dpi: int = 130
+    results: Iterable[RunResult], path: str | Path, *, title: str | None = None, dpi: int = 130
 ) -> Path:
-    """Draw the experiment figure from run results (``vadcli.commands.experiment``) into ``path``."""
+    """Draw the experiment figure from run results (``vadcli.commands.experiment.run_one``) into ``path``."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 

@@ -7,15 +7,19 @@ human, and the model retrained on every label so far; the model is evaluated (``
 M tasks per emotion) before training and after every round. Everything random in a run comes from its
 seed, so a run gives the same numbers on any executor and any number of workers.
 
-Speed: the optimiser's cost is dominated by per-iteration overhead, not batch size, so each phase
-optimises its evaluation trajectories and the next round's queries (both use the same model) in one
-batch (``combine_batches``). The queries are chosen exactly as ``vad query --strategy eval`` chooses
-them (``select_queries``; a test holds the two equal); ``combine_batches=False`` calls ``query.run``
-instead.
+A run is made of the commands' own functions: ``query.choose`` picks the queries (as ``vad query
+--strategy eval`` does), ``vadcli.planning.plan`` optimises, ``label.run_simulated`` labels,
+``train.run`` trains and ``vadcli.evaluation`` evaluates. Speed: the optimiser's cost is dominated by
+per-iteration overhead, not batch size, so each phase optimises its evaluation trajectories and the
+next round's queries (both use the same model) in one batch (``combine_batches``);
+``combine_batches=False`` calls ``query.run`` instead, with the same numbers.
 
-The sweep (``run_sweep``) does no IO; the results file (HDF5 with every run, plus a tidy CSV) is read
-and written by ``read_results`` / ``write_results`` / ``write_csv``, which the CLI calls after each run
-so that an interrupted sweep resumes without redoing finished runs.
+A run's result is a typed ``RunResult`` (``vadcli.session.model``); executors move it between processes
+as its JSON-able ``as_dict()`` and the sweep reads it back with ``RunResult.from_dict``. The sweep
+(``run_sweep``) does no IO; the results file (HDF5, layout in ``vadcli.session.schema``) is read and
+written by ``read_results`` / ``write_results`` (``vadcli.session.experiment_io``), the tidy CSV by
+``write_csv``; the CLI saves both after each run, so that an interrupted sweep resumes without redoing
+finished runs.
 """
 
 from __future__ import annotations
@@ -28,8 +32,7 @@ import os
 import platform
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import asdict, dataclass, field, fields
-from datetime import UTC, datetime
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -38,24 +41,32 @@ import numpy as np
 from vadcli import __version__, defaults
 from vadcli.atomic import replacing
 from vadcli.console import NULL_REPORTER, Reporter
-from vadcli.errors import InvalidOptionError, SessionFileError
+from vadcli.errors import InvalidOptionError
 from vadcli.executors import Executor, single_thread_torch
 from vadcli.model.records import METHODS
 from vadcli.planning import PlanSettings
 from vadcli.seeding import check_seed
+from vadcli.session.experiment_io import read_experiment_results, write_experiment_results
+from vadcli.session.model import (
+    EvaluationSummary,
+    ExperimentResults,
+    PhaseResult,
+    PlanTiming,
+    RunResult,
+    RunTimings,
+    TrainingSummary,
+    WorkerInfo,
+    record_from_dict,
+)
+from vadcli.session.schema import CURVE_METRICS, EMOTION_METRICS, run_key
 
 if TYPE_CHECKING:
     from robots.base import Robot
     from vadcli.commands.query import QueryOptions
-    from vadcli.queries import QueryTarget
     from vadcli.session.model import ModelRecord, Session, StoredTrajectory
-    from vadcli.types import Task
 
-RESULTS_FORMAT = "vad-experiment"
-RESULTS_VERSION = 1
 EMOTION_COUNTS = (2, 4, 6)
 CSV_COLUMNS = ("method", "emotions", "seed", "round", "queries", "emotion", "metric", "value", "chance")
-CURVE_METRICS = ("quality", "top1", "top2", "success_rate")
 
 
 # ------------------------------------------------------------------------------------ configuration
@@ -88,21 +99,9 @@ class RunSettings:
         return asdict(self)
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> RunSettings:
-        values = dict(data)
-        flat = {
-            name: values.pop(name)
-            for name in ("alpha", "base_iterations", "style_iterations")
-            if name in values
-        }
-        plan = values.pop("plan", flat)
-        if not isinstance(plan, Mapping) or set(plan) - {f.name for f in fields(PlanSettings)}:
-            raise SessionFileError(f"experiment settings: unreadable plan settings {plan!r}")
-        known = {f.name for f in fields(cls)}
-        unknown = set(values) - known
-        if unknown:
-            raise SessionFileError(f"unknown experiment settings {sorted(unknown)}")
-        return cls(**values, plan=PlanSettings(**plan))
+    def from_dict(cls, data: Mapping[str, Any], where: str = "experiment settings") -> RunSettings:
+        """Settings from JSON (missing ones take their defaults); a wrong one is a SessionFileError."""
+        return record_from_dict(cls, data, where)
 
 
 @dataclass(frozen=True)
@@ -179,10 +178,6 @@ class RunSpec:
         )
 
 
-def run_key(method: str, emotions: int, seed: int) -> str:
-    return f"{method}/n{emotions}/s{seed}"
-
-
 # ------------------------------------------------------------------------------------- one run
 def untrained_cost_model(robot: Robot, method: str, emotions: int, seed: int) -> ModelRecord:
     """SEP / SEP-ALL before any label: one randomly initialised cost network per evaluation emotion.
@@ -236,29 +231,6 @@ def query_options(spec: RunSpec, round_index: int) -> QueryOptions:
     )
 
 
-def select_queries(options: QueryOptions) -> tuple[list[QueryTarget], list[Task], list[int]]:
-    """The targets, tasks and task seeds ``query.run`` picks for ``--strategy eval`` (no optimisation)."""
-    from lexicon import evaluation_emotions
-    from vadcli.planning import sample_tasks
-    from vadcli.queries import select_targets
-    from vadcli.registry import load_robot
-    from vadcli.seeding import child_seed, stream
-
-    if options.strategy != "eval" or options.round is None:
-        raise InvalidOptionError(
-            "the experiment selects queries with the eval strategy and an explicit round"
-        )
-    round_index = int(options.round)
-    targets = select_targets(
-        "eval",
-        options.batch,
-        stream(options.seed, "targets", round_index),
-        evaluation=evaluation_emotions(options.evaluation_emotions),
-    )
-    seeds = [child_seed(options.seed, "task", round_index, i) for i in range(options.batch)]
-    return targets, sample_tasks(load_robot(options.robot), seeds), seeds
-
-
 def query_session(options: QueryOptions, items: Sequence[StoredTrajectory]) -> Session:
     """The session ``query.run`` would return for these already optimised queries."""
     from vadcli.registry import load_robot
@@ -277,11 +249,16 @@ def _json_default(value: Any) -> Any:
     raise TypeError(f"not JSON-serialisable: {type(value).__name__}")
 
 
-def run_one(spec: RunSpec, report: Reporter = NULL_REPORTER) -> dict[str, Any]:
+def _plain(data: Mapping[str, Any]) -> Any:
+    """Pure JSON data (numpy scalars and arrays made Python), as every executor moves and stores it."""
+    return json.loads(json.dumps(data, default=_json_default))
+
+
+def run_one(spec: RunSpec, report: Reporter = NULL_REPORTER) -> RunResult:
     """One (method, N, seed) run: evaluate, then K times (query, label, train, evaluate).
 
-    Returns a JSON-able dict: the metric curves, every evaluation (summary and per-trajectory answers),
-    each round's training summary and where the time went.
+    Returns the metric curves, every evaluation (summary and per-trajectory answers), each round's
+    training summary and where the time went.
     """
     from lexicon import evaluation_emotions
     from vadcli.commands import label, query, train
@@ -302,8 +279,8 @@ def run_one(spec: RunSpec, report: Reporter = NULL_REPORTER) -> dict[str, Any]:
             f"a run with {s.restarts} cannot be made (or resumed) with it"
         )
     started = time.perf_counter()
-    timings = {"optimisation_s": 0.0, "training_s": 0.0, "labelling_s": 0.0, "scoring_s": 0.0}
-    plans: list[dict[str, Any]] = []
+    spent = {"optimisation_s": 0.0, "training_s": 0.0, "labelling_s": 0.0, "scoring_s": 0.0}
+    plans: list[PlanTiming] = []
     with single_thread_torch():
         robot = load_robot(s.robot)
         evaluator = SimulatedEvaluator(robot)
@@ -312,16 +289,16 @@ def run_one(spec: RunSpec, report: Reporter = NULL_REPORTER) -> dict[str, Any]:
         options = EvaluationOptions(reuse=s.reuse, plan=s.plan)
         items = evaluation_items(robot.spec.name, spec.emotions, s.tasks, spec.seed, reuse=s.reuse)
         evaluation = evaluation_requests(items, spec.emotions)
-        label_sessions: list[Any] = []
-        phases: list[dict[str, Any]] = []
-        training: list[dict[str, Any]] = []
+        label_sessions: list[Session] = []
+        phases: list[PhaseResult] = []
+        training: list[TrainingSummary] = []
         for phase in range(s.rounds + 1):
             querying = phase < s.rounds
             options_q = query_options(spec, phase) if querying else None
             tick = time.perf_counter()
             queries = None
             if options_q is not None and s.combine_batches:
-                q_targets, q_tasks, _ = select_queries(options_q)
+                q_targets, q_tasks = query.choose(label_sessions, options_q)
                 requests = [
                     PlanRequest(t, q, "query", phase) for t, q in zip(q_tasks, q_targets, strict=True)
                 ]
@@ -333,25 +310,26 @@ def run_one(spec: RunSpec, report: Reporter = NULL_REPORTER) -> dict[str, Any]:
                 if options_q is not None:
                     queries = query.run(label_sessions, options_q, model=model)
             seconds = time.perf_counter() - tick
-            timings["optimisation_s"] += seconds
+            spent["optimisation_s"] += seconds
             plans.append(
-                {
-                    "phase": phase,
-                    "evaluation": len(items),
-                    "queries": s.batch if querying else 0,
-                    "combined": bool(querying and s.combine_batches),
-                    "seconds": seconds,
-                }
+                PlanTiming(
+                    phase=phase,
+                    evaluation=len(items),
+                    queries=s.batch if querying else 0,
+                    combined=bool(querying and s.combine_batches),
+                    seconds=seconds,
+                )
             )
             tick = time.perf_counter()
             result = score(model, items, stored, evaluator, spec.emotions, s.tasks, spec.seed, options)
-            timings["scoring_s"] += time.perf_counter() - tick
-            phases.append({"round": phase, "queries": phase * s.batch, "evaluation": result.as_dict()})
+            spent["scoring_s"] += time.perf_counter() - tick
+            summary = EvaluationSummary.from_dict(_plain(result.as_dict()), f"{spec.key}: round {phase}")
+            phases.append(PhaseResult(round=phase, queries=phase * s.batch, evaluation=summary))
             if queries is None:
                 continue
             tick = time.perf_counter()
             label_sessions.append(label.run_simulated(queries, label.LabelOptions()))
-            timings["labelling_s"] += time.perf_counter() - tick
+            spent["labelling_s"] += time.perf_counter() - tick
             tick = time.perf_counter()
             trained = train.run(
                 label_sessions,
@@ -362,49 +340,53 @@ def run_one(spec: RunSpec, report: Reporter = NULL_REPORTER) -> dict[str, Any]:
                     evaluation_emotions=spec.emotions,
                 ),
             )
-            timings["training_s"] += time.perf_counter() - tick
+            spent["training_s"] += time.perf_counter() - tick
             assert trained.model is not None
             model = trained.model
-            training.append({"round": phase + 1, "sha256": model.sha256, **dict(model.training)})
+            training.append(
+                TrainingSummary.from_dict(
+                    _plain({"round": phase + 1, "sha256": model.sha256, **dict(model.training)}),
+                    f"{spec.key}: training of round {phase + 1}",
+                )
+            )
             report.info(f"{spec.key}: round {phase + 1} trained on {model.training.get('labels')} labels")
-    timings["total_s"] = time.perf_counter() - started
-    timings["other_s"] = timings["total_s"] - sum(
-        timings[k] for k in ("optimisation_s", "training_s", "labelling_s", "scoring_s")
-    )
-    result_dict = {
-        "key": spec.key,
-        "method": spec.method,
-        "emotions": spec.emotions,
-        "seed": spec.seed,
-        "settings": s.as_dict(),
-        "emotion_names": list(targets),
-        "queries": [p["queries"] for p in phases],
-        "chance": phases[0]["evaluation"]["chance"],
-        "metrics": {metric: [p["evaluation"]["overall"][metric] for p in phases] for metric in CURVE_METRICS},
-        "per_emotion": {
-            metric: {name: [p["evaluation"]["per_emotion"][name][metric] for p in phases] for name in targets}
-            for metric in ("quality", "top1", "top2")
+    total = time.perf_counter() - started
+    names = list(targets)
+    return RunResult(
+        key=spec.key,
+        method=spec.method,
+        emotions=spec.emotions,
+        seed=spec.seed,
+        settings=s.as_dict(),
+        emotion_names=tuple(names),
+        queries=tuple(p.queries for p in phases),
+        chance=phases[0].evaluation.chance,
+        metrics={
+            metric: tuple(getattr(p.evaluation.overall, metric) for p in phases) for metric in CURVE_METRICS
         },
-        "phases": phases,
-        "training": training,
-        "timings": {**timings, "plans": plans},
-        "worker": {"pid": os.getpid(), "host": platform.node()},
-        "tool_version": __version__,
-    }
-    # Pure JSON data, so every executor moves and stores exactly the same thing.
-    data: dict[str, Any] = json.loads(json.dumps(result_dict, default=_json_default))
-    return data
+        per_emotion={
+            metric: {
+                name: tuple(getattr(p.evaluation.per_emotion[name], metric) for p in phases) for name in names
+            }
+            for metric in EMOTION_METRICS
+        },
+        phases=tuple(phases),
+        training=tuple(training),
+        timings=RunTimings(**spent, total_s=total, other_s=total - sum(spent.values()), plans=tuple(plans)),
+        worker=WorkerInfo(pid=os.getpid(), host=platform.node()),
+        tool_version=__version__,
+    )
 
 
 def execute_run(job: dict[str, Any]) -> dict[str, Any]:
-    """The executors' job function: a run described by ``RunSpec.as_job()``."""
-    return run_one(RunSpec.from_job(job))
+    """The executors' job function: a run described by ``RunSpec.as_job()``, as JSON-able data."""
+    return run_one(RunSpec.from_job(job)).as_dict()
 
 
 # ----------------------------------------------------------------------------------------- sweep
 @dataclass(frozen=True)
 class SweepOutcome:
-    results: dict[str, dict[str, Any]]
+    results: dict[str, RunResult]
     """Every run of the config that is done (finished before, or now), by key."""
     computed: tuple[str, ...]
     skipped: tuple[str, ...]
@@ -415,8 +397,8 @@ def run_sweep(
     config: ExperimentConfig,
     executor: Executor,
     *,
-    finished: Mapping[str, dict[str, Any]] | None = None,
-    on_result: Callable[[dict[str, Any], dict[str, dict[str, Any]]], None] | None = None,
+    finished: Mapping[str, RunResult] | None = None,
+    on_result: Callable[[RunResult, dict[str, RunResult]], None] | None = None,
     report: Reporter = NULL_REPORTER,
 ) -> SweepOutcome:
     """Run every run of ``config`` that ``finished`` does not hold yet.
@@ -442,17 +424,18 @@ def run_sweep(
     with report.progress(f"experiment: {len(todo)} runs", total=total) as bar:
         stream = executor.map_unordered(execute_run, [spec.as_job() for spec in todo])
         try:
-            for index, result in stream:
+            for index, payload in stream:
                 spec = todo[index]
+                result = RunResult.from_dict(payload, f"run {spec.key} from {executor.name}")
                 results[spec.key] = result
                 computed.append(spec.key)
                 if on_result is not None:
                     on_result(result, results)
-                final = {m: result["metrics"][m][-1] for m in ("quality", "top1", "top2")}
+                final = {m: result.metrics[m][-1] for m in ("quality", "top1", "top2")}
                 report.info(
                     f"[{len(computed)}/{len(todo)}] {spec.key}: Quality {final['quality']:.2f}, "
                     f"Top-1 {final['top1']:.2f}, Top-2 {final['top2']:.2f} "
-                    f"({result['timings']['total_s']:.0f} s)"
+                    f"({result.timings.total_s:.0f} s)"
                 )
                 bar.advance(spec.weight)
         finally:
@@ -468,18 +451,18 @@ def _finite(values: Iterable[Any]) -> list[float]:
     return [float(v) for v in values if v is not None and math.isfinite(float(v))]
 
 
-def aggregate(results: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
+def aggregate(results: Iterable[RunResult]) -> list[dict[str, Any]]:
     """Mean and standard error over seeds: one row per (method, N, round, metric)."""
-    groups: dict[tuple[str, int], list[Mapping[str, Any]]] = {}
+    groups: dict[tuple[str, int], list[RunResult]] = {}
     for result in results:
-        groups.setdefault((result["method"], int(result["emotions"])), []).append(result)
+        groups.setdefault((result.method, result.emotions), []).append(result)
     rows = []
     order = {m: i for i, m in enumerate(METHODS)}
     for (method, count), runs in sorted(groups.items(), key=lambda g: (g[0][1], order.get(g[0][0], 99))):
-        rounds = min(len(r["queries"]) for r in runs)
+        rounds = min(len(r.queries) for r in runs)
         for metric in CURVE_METRICS:
             for k in range(rounds):
-                values = _finite(r["metrics"][metric][k] for r in runs)
+                values = _finite(r.metrics[metric][k] for r in runs)
                 mean = float(np.mean(values)) if values else None
                 se = float(np.std(values, ddof=1) / math.sqrt(len(values))) if len(values) > 1 else None
                 rows.append(
@@ -487,18 +470,18 @@ def aggregate(results: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
                         "method": method,
                         "emotions": count,
                         "round": k,
-                        "queries": int(runs[0]["queries"][k]),
+                        "queries": runs[0].queries[k],
                         "metric": metric,
                         "mean": mean,
                         "se": se,
                         "seeds": len(values),
-                        "chance": runs[0]["chance"].get(metric),
+                        "chance": runs[0].chance.get(metric),
                     }
                 )
     return rows
 
 
-def final_table(results: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
+def final_table(results: Iterable[RunResult]) -> list[dict[str, Any]]:
     """The last round's mean ± SE per (method, N) for Quality, Top-1, Top-2 and the success rate."""
     rows = aggregate(results)
     last: dict[tuple[str, int], int] = {}
@@ -519,103 +502,37 @@ def final_table(results: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
     return list(table.values())
 
 
-def timing_summary(results: Iterable[Mapping[str, Any]]) -> dict[str, float]:
+def timing_summary(results: Iterable[RunResult]) -> dict[str, float]:
     """Seconds spent (summed over runs, i.e. CPU-seconds of the workers) per activity."""
     totals = {"optimisation_s": 0.0, "training_s": 0.0, "labelling_s": 0.0, "scoring_s": 0.0, "total_s": 0.0}
     for result in results:
         for name in totals:
-            totals[name] += float(result["timings"].get(name, 0.0))
+            totals[name] += float(getattr(result.timings, name))
     return totals
 
 
 # ---------------------------------------------------------------------------------- results file
-def now_iso() -> str:
-    return datetime.now(UTC).isoformat(timespec="seconds")
+def read_results(path: str | Path) -> ExperimentResults:
+    """A results file (``vadcli.session.experiment_io``), its settings checked as ``RunSettings``."""
+    contents = read_experiment_results(path)
+    RunSettings.from_dict(contents.settings, f"{path}:/@settings")
+    return contents
 
 
-@dataclass(frozen=True)
-class ResultsFile:
-    settings: RunSettings
-    results: dict[str, dict[str, Any]]
-    sweeps: tuple[dict[str, Any], ...] = ()
-    created_at: str = field(default_factory=now_iso)
+def write_results(path: str | Path, contents: ExperimentResults) -> None:
+    """Write the whole results file atomically (temp file + rename)."""
+    write_experiment_results(path, contents)
 
 
-def group_name(key: str) -> str:
-    return key.replace("/", "__")
-
-
-def read_results(path: str | Path) -> ResultsFile:
-    """A results file, validated; every problem is one SessionFileError naming the file and place."""
-    import h5py
-
-    name = str(path)
-    file = Path(name)
-    if not file.exists():
-        raise SessionFileError(f"{name}: no such file")
-    try:
-        with h5py.File(file, "r") as handle:
-            if handle.attrs.get("format") != RESULTS_FORMAT:
-                raise SessionFileError(f"{name}: not a vad experiment results file")
-            version = int(handle.attrs.get("format_version", 0))
-            if version > RESULTS_VERSION:
-                raise SessionFileError(f"{name}: results format {version} is newer than this vad reads")
-            settings = RunSettings.from_dict(json.loads(str(handle.attrs["settings"])))
-            sweeps = tuple(json.loads(str(handle.attrs.get("sweeps", "[]"))))
-            results: dict[str, dict[str, Any]] = {}
-            for group_key, group in handle.get("runs", {}).items():
-                raw = group["result"][()]
-                text = raw.decode("utf-8") if isinstance(raw, bytes) else str(raw)
-                try:
-                    result = json.loads(text)
-                except json.JSONDecodeError:
-                    raise SessionFileError(f"{name}:/runs/{group_key}/result: not valid JSON") from None
-                results[result["key"]] = result
-            created = str(handle.attrs.get("created_at", now_iso()))
-    except SessionFileError:
-        raise
-    except (OSError, KeyError, ValueError, TypeError) as error:
-        raise SessionFileError(f"{name}: unreadable experiment results ({error})") from None
-    return ResultsFile(settings=settings, results=results, sweeps=sweeps, created_at=created)
-
-
-def write_results(path: str | Path, contents: ResultsFile) -> None:
-    """Write the whole results file atomically (temp file + rename); the CSV goes next to it."""
-    import h5py
-
-    text = h5py.string_dtype("utf-8")
-    with replacing(path) as temp, h5py.File(temp, "w", track_order=True) as handle:
-        handle.attrs["format"] = RESULTS_FORMAT
-        handle.attrs["format_version"] = RESULTS_VERSION
-        handle.attrs["tool_version"] = __version__
-        handle.attrs["created_at"] = contents.created_at
-        handle.attrs["updated_at"] = now_iso()
-        handle.attrs["settings"] = json.dumps(contents.settings.as_dict(), sort_keys=True)
-        handle.attrs["sweeps"] = json.dumps(list(contents.sweeps))
-        runs = handle.create_group("runs")
-        for key in sorted(contents.results):
-            result = contents.results[key]
-            group = runs.create_group(group_name(key))
-            group.attrs["method"] = result["method"]
-            group.attrs["emotions"] = int(result["emotions"])
-            group.attrs["seed"] = int(result["seed"])
-            group.attrs["wall_time_s"] = float(result["timings"]["total_s"])
-            group.create_dataset("queries", data=np.asarray(result["queries"], dtype=np.int64))
-            for metric in CURVE_METRICS:
-                values = [np.nan if v is None else v for v in result["metrics"][metric]]
-                group.create_dataset(metric, data=np.asarray(values, dtype=np.float64))
-            group.create_dataset("result", data=json.dumps(result), dtype=text)
-
-
-def tidy_rows(results: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
+def tidy_rows(results: Iterable[RunResult]) -> list[dict[str, Any]]:
     """One row per (run, round, emotion or "all", metric)."""
     rows = []
-    for result in sorted(results, key=lambda r: (r["method"], r["emotions"], r["seed"])):
-        for k, queries in enumerate(result["queries"]):
+    for result in sorted(results, key=lambda r: (r.method, r.emotions, r.seed)):
+        for k, queries in enumerate(result.queries):
             base = {
-                "method": result["method"],
-                "emotions": result["emotions"],
-                "seed": result["seed"],
+                "method": result.method,
+                "emotions": result.emotions,
+                "seed": result.seed,
                 "round": k,
                 "queries": queries,
             }
@@ -625,25 +542,25 @@ def tidy_rows(results: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
                         **base,
                         "emotion": "all",
                         "metric": metric,
-                        "value": result["metrics"][metric][k],
-                        "chance": result["chance"].get(metric, ""),
+                        "value": result.metrics[metric][k],
+                        "chance": result.chance.get(metric, ""),
                     }
                 )
-            for metric in ("quality", "top1", "top2"):
-                for emotion, values in result["per_emotion"][metric].items():
+            for metric in EMOTION_METRICS:
+                for emotion, values in result.per_emotion[metric].items():
                     rows.append(
                         {
                             **base,
                             "emotion": emotion,
                             "metric": metric,
                             "value": values[k],
-                            "chance": result["chance"][metric],
+                            "chance": result.chance[metric],
                         }
                     )
     return rows
 
 
-def write_csv(path: str | Path, results: Iterable[Mapping[str, Any]]) -> None:
+def write_csv(path: str | Path, results: Iterable[RunResult]) -> None:
     buffer = io.StringIO()
     writer = csv.DictWriter(buffer, fieldnames=list(CSV_COLUMNS), lineterminator="\n")
     writer.writeheader()
@@ -653,8 +570,9 @@ def write_csv(path: str | Path, results: Iterable[Mapping[str, Any]]) -> None:
         temp.write_text(buffer.getvalue(), encoding="utf-8")
 
 
-def settings_difference(stored: RunSettings, wanted: RunSettings) -> list[str]:
-    a, b = stored.as_dict(), wanted.as_dict()
+def settings_difference(stored: Mapping[str, Any], wanted: RunSettings) -> list[str]:
+    """What differs between a results file's settings (``ExperimentResults.settings``) and ``wanted``."""
+    a, b = RunSettings.from_dict(stored).as_dict(), wanted.as_dict()
     return [f"{k}: file {a[k]!r}, now {b[k]!r}" for k in a if a[k] != b[k]]
 
 

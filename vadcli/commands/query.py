@@ -10,10 +10,11 @@ import numpy as np
 from vadcli.console import NULL_REPORTER, Reporter
 from vadcli.errors import InvalidInputError, InvalidOptionError
 from vadcli.planning import PlanRequest, PlanSettings, failed, plan, sample_tasks
-from vadcli.queries import STRATEGIES, select_targets
+from vadcli.queries import STRATEGIES, QueryTarget, select_targets
 from vadcli.registry import check_robot_name, load_robot
 from vadcli.seeding import child_seed, stream
 from vadcli.session.model import ModelRecord, Session
+from vadcli.types import Task
 
 
 @dataclass(frozen=True)
@@ -41,21 +42,20 @@ class QueryOptions:
             )
 
 
-def run(
-    labels: Sequence[Session],
-    options: QueryOptions,
-    *,
-    model: ModelRecord | None = None,
-    report: Reporter = NULL_REPORTER,
-) -> Session:
+def query_round(labels: Sequence[Session], options: QueryOptions) -> int:
+    """The batch's round: ``options.round``, else one more than the largest round in the label files."""
+    return options.round if options.round is not None else max([s.rounds for s in labels], default=0)
+
+
+def choose(labels: Sequence[Session], options: QueryOptions) -> tuple[list[QueryTarget], list[Task]]:
+    """The batch's targets (by ``options.strategy``) and tasks, one per query; nothing is optimised.
+
+    ``run`` optimises exactly these, and ``vad experiment`` plans them in one batch with its evaluation.
+    Each task records its seed, ``child_seed(options.seed, "task", round, i)``.
+    """
     robot = load_robot(options.robot)
-    for s in labels:
-        if s.robot != robot.spec.name:
-            raise InvalidInputError(f"label file is for robot {s.robot!r}, not {robot.spec.name!r}")
-    if model is not None and model.robot != robot.spec.name:
-        raise InvalidInputError(f"model is for robot {model.robot!r}, not {robot.spec.name!r}")
     previous = np.array([label.vad.as_array() for s in labels for label in s.labels]).reshape(-1, 3)
-    round_index = options.round if options.round is not None else max([s.rounds for s in labels], default=0)
+    round_index = query_round(labels, options)
     seed = options.seed
     emotive = None
     if options.strategy in ("active", "kmeans"):
@@ -76,7 +76,25 @@ def run(
         evaluation=evaluation,
     )
     task_seeds = [child_seed(seed, "task", round_index, i) for i in range(options.batch)]
-    tasks = sample_tasks(robot, task_seeds)
+    return targets, sample_tasks(robot, task_seeds)
+
+
+def run(
+    labels: Sequence[Session],
+    options: QueryOptions,
+    *,
+    model: ModelRecord | None = None,
+    report: Reporter = NULL_REPORTER,
+) -> Session:
+    robot = load_robot(options.robot)
+    for s in labels:
+        if s.robot != robot.spec.name:
+            raise InvalidInputError(f"label file is for robot {s.robot!r}, not {robot.spec.name!r}")
+    if model is not None and model.robot != robot.spec.name:
+        raise InvalidInputError(f"model is for robot {model.robot!r}, not {robot.spec.name!r}")
+    round_index = query_round(labels, options)
+    seed = options.seed
+    targets, tasks = choose(labels, options)
     if model is None:
         from vadcli.model.records import untrained_model
 

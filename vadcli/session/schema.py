@@ -1,7 +1,9 @@
-"""The single source of truth for the session-file layout (HDF5), format version 1.
+"""The single source of truth for the HDF5 layouts: session files (format version 1) and the results
+files of ``vad experiment`` (``RESULTS_LAYOUT``, format version 2).
 
-``docs/session-format.md`` is generated from ``LAYOUT`` (``python -m vadcli.session.schema``) and a test
-holds the two equal. Every name used by the reader and writer is a constant here.
+``docs/session-format.md`` embeds the tables generated from ``LAYOUT`` and ``RESULTS_LAYOUT``
+(``python -m vadcli.session.schema`` and ``python -m vadcli.session.schema --results``) and a test holds
+them equal. Every name used by the readers and writers is a constant here.
 """
 
 from __future__ import annotations
@@ -169,17 +171,143 @@ LAYOUT: list[tuple[str, str, str, str]] = [
 ]
 
 
-def layout_markdown() -> str:
-    """The layout table as Markdown (docs/session-format.md embeds it)."""
+# ------------------------------------------------------------------ experiment results files
+RESULTS_FORMAT_NAME = "vad-experiment"
+RESULTS_FORMAT_VERSION = 2
+"""Major version. Version 1 kept each run as one JSON dataset (``V1_RESULT``); the reader migrates it."""
+RESULTS_FORMAT_MINOR = 0
+
+# Root attributes (besides format, format_version, format_minor, tool_version, created_at)
+ATTR_UPDATED_AT = "updated_at"
+ATTR_SETTINGS = "settings"
+ATTR_SWEEPS = "sweeps"
+
+RUNS = "runs"
+"""One group per run, named ``run_group(key)``: ``ours/n6/s0`` is ``/runs/ours__n6__s0``."""
+
+# Run attributes
+RUN_KEY = "key"
+RUN_METHOD = "method"
+RUN_EMOTIONS = "emotions"
+RUN_SEED = "seed"
+RUN_TOOL_VERSION = "tool_version"
+RUN_WALL_TIME = "wall_time_s"
+RUN_SETTINGS = "settings"
+RUN_EMOTION_NAMES = "emotion_names"
+RUN_CHANCE = "chance"
+RUN_TIMINGS = "timings"
+RUN_WORKER = "worker"
+
+# Run datasets
+RUN_QUERIES = "queries"
+CURVE_METRICS = ("quality", "top1", "top2", "success_rate")
+"""The overall metric curves, one dataset each."""
+PER_EMOTION = "per_emotion"
+EMOTION_METRICS = ("quality", "top1", "top2")
+"""The per-emotion metric curves, one (E, R) dataset each under ``per_emotion``."""
+RUN_PHASES = "phases"
+RUN_TRAINING = "training"
+
+V1_RESULT = "result"
+"""Version 1: the whole run as one JSON string dataset per run group."""
+V1_PLAN_SETTINGS = ("alpha", "base_iterations", "style_iterations")
+"""Version 1 settings held these at the top level; they now live under ``plan`` (``PlanSettings``)."""
+
+RUN = f"/{RUNS}/<method>__n<N>__s<seed>"
+
+RESULTS_LAYOUT: list[tuple[str, str, str, str]] = [
+    (
+        "/",
+        "attrs",
+        f"{ATTR_FORMAT}='{RESULTS_FORMAT_NAME}', {ATTR_FORMAT_VERSION}={RESULTS_FORMAT_VERSION} (int), "
+        f"{ATTR_FORMAT_MINOR} (int), {ATTR_TOOL_VERSION}, {ATTR_CREATED_AT}, {ATTR_UPDATED_AT} "
+        f"(ISO 8601 UTC), {ATTR_SETTINGS} (JSON: the RunSettings every run shares: rounds, batch, tasks, "
+        "reuse, plan {alpha, base_iterations, style_iterations}, restarts, train_iterations, robot, "
+        f"combine_batches), {ATTR_SWEEPS} (JSON list: one object per `vad experiment` call: started_at, "
+        "executor, workers, methods, emotions, seeds, status, wall_time_s, runs_done, host load)",
+        "one file holds runs of one RunSettings",
+    ),
+    (
+        RUN,
+        "group, attrs",
+        f"{RUN_KEY} (method/nN/sseed), {RUN_METHOD} (ours, sep or sep-all), {RUN_EMOTIONS} (int N), "
+        f"{RUN_SEED} (int), {RUN_TOOL_VERSION}, {RUN_WALL_TIME} (float), {RUN_SETTINGS} (JSON), "
+        f"{RUN_EMOTION_NAMES} (JSON list of N), {RUN_CHANCE} (JSON {{quality, top1, top2}}), "
+        f"{RUN_TIMINGS} (JSON RunTimings: seconds per activity and per phase's optimisation), "
+        f"{RUN_WORKER} (JSON {{pid, host}})",
+        "one (method, N, seed) run: a RunResult",
+    ),
+    (
+        f"{RUN}/{RUN_QUERIES}",
+        "dataset (R,) int64",
+        "labels the model had seen at each phase: 0, B, 2B, ... (R = rounds + 1)",
+        "the curves' x axis",
+    ),
+    (
+        f"{RUN}/<metric>",
+        "dataset (R,) float64",
+        f"the overall metric at each phase; <metric> is each of {', '.join(CURVE_METRICS)}; NaN where "
+        "undefined",
+        "the metric curves",
+    ),
+    (
+        f"{RUN}/{PER_EMOTION}/<metric>",
+        "dataset (N, R) float64",
+        f"the metric per emotion (rows in {RUN_EMOTION_NAMES} order) at each phase; <metric> is each of "
+        f"{', '.join(EMOTION_METRICS)}; NaN where undefined",
+        "",
+    ),
+    (
+        f"{RUN}/{RUN_PHASES}",
+        "dataset (R,) UTF-8 str",
+        "one JSON PhaseResult per phase: round, queries, evaluation (EvaluationSummary: settings, chance, "
+        "overall and per-emotion metrics, every answer)",
+        "typed and validated on read",
+    ),
+    (
+        f"{RUN}/{RUN_TRAINING}",
+        "dataset (K,) UTF-8 str",
+        "one JSON TrainingSummary per round: round, sha256, labels, method, networks, trained_on_sha256, "
+        "trajectories, options",
+        "",
+    ),
+    (
+        f"{RUN}/{V1_RESULT}",
+        "dataset () UTF-8 str",
+        "format version 1 only: the whole RunResult as JSON (settings with alpha and the iteration caps "
+        "at the top level)",
+        "read by migration, never written",
+    ),
+]
+
+
+def layout_markdown(layout: list[tuple[str, str, str, str]] = LAYOUT) -> str:
+    """A layout table as Markdown (docs/session-format.md embeds ``LAYOUT``'s and ``RESULTS_LAYOUT``'s)."""
     lines = ["| path | kind | contents | note |", "|---|---|---|---|"]
-    for path, kind, contents, note in LAYOUT:
+    for path, kind, contents, note in layout:
         lines.append(f"| `{path}` | {kind} | {contents} | {note} |")
     return "\n".join(lines) + "\n"
+
+
+def results_layout_markdown() -> str:
+    return layout_markdown(RESULTS_LAYOUT)
 
 
 def key(prefix: str, index: int) -> str:
     return f"{prefix}{index:0{KEY_DIGITS}d}"
 
 
+def run_key(method: str, emotions: int, seed: int) -> str:
+    """The name of one experiment run, e.g. ``ours/n6/s0``."""
+    return f"{method}/n{emotions}/s{seed}"
+
+
+def run_group(run: str) -> str:
+    """The group under ``/runs`` that holds run ``run`` (HDF5 names cannot hold '/')."""
+    return run.replace("/", "__")
+
+
 if __name__ == "__main__":
-    print(layout_markdown(), end="")
+    import sys
+
+    print(results_layout_markdown() if "--results" in sys.argv[1:] else layout_markdown(), end="")
