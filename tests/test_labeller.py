@@ -21,15 +21,9 @@ import pytest
 from robots.vacuumbot import VacuumBot
 from vadcli.errors import Interrupted, OutputError, PreconditionError, UnknownWordError
 from vadcli.evaluation import EvaluationItem
-from vadcli.labeller.human_eval import (
-    AnswerLog,
-    HumanEvaluator,
-    Question,
-    evaluation_questions,
-    parse_choices,
-    random_order,
-)
+from vadcli.labeller.human_eval import HumanEvaluator, parse_choices
 from vadcli.labeller.language import WordLexiconTextToVad
+from vadcli.labeller.questions import AnswerLog, Question, evaluation_questions, random_order
 from vadcli.labeller.store import LabelQueue, LabelStore, make_label
 from vadcli.labeller.terminal_render import (
     AnimationPreparer,
@@ -486,9 +480,28 @@ def test_sigkill_of_plain_mode_between_labels_loses_nothing(queries: Path, tmp_p
 
 
 # ------------------------------------------------------------------------------------ plain mode
-def test_plain_mode_driven_by_a_piped_script(queries: Path, tmp_path: Path) -> None:
+def label_plain(
+    queries: Path, out: Path, script: str, *, motion: str = "none", motion_dir: Path | None = None
+) -> tuple[int, str]:
+    """``label_interactive`` in plain mode with ``script`` as its input: (labels saved, what it printed)."""
     from vadcli.labeller.entry import label_interactive
 
+    stdout = io.StringIO()
+    count = label_interactive(
+        queries,
+        out,
+        labeller="pat",
+        plain=True,
+        text_to_vad=fake_text_to_vad,
+        stdin=io.StringIO(script),
+        stdout=stdout,
+        motion=motion,
+        motion_dir=motion_dir,
+    )
+    return count, stdout.getvalue()
+
+
+def test_plain_mode_driven_by_a_piped_script(queries: Path, tmp_path: Path) -> None:
     script = "\n".join(
         [
             "?",  # help
@@ -506,19 +519,8 @@ def test_plain_mode_driven_by_a_piped_script(queries: Path, tmp_path: Path) -> N
             "q",
         ]
     )
-    stdout = io.StringIO()
     out = tmp_path / "plain.h5"
-    count = label_interactive(
-        queries,
-        out,
-        labeller="pat",
-        plain=True,
-        text_to_vad=fake_text_to_vad,
-        stdin=io.StringIO(script + "\n"),
-        stdout=stdout,
-        motion="none",
-    )
-    text = stdout.getvalue()
+    count, text = label_plain(queries, out, script + "\n")
     assert "valence must lie in [-1, 1]" in text
     assert "'so happy' → (+0.90, +0.80, +0.70)  [test-map]" in text
     assert "removed the label" in text
@@ -529,39 +531,18 @@ def test_plain_mode_driven_by_a_piped_script(queries: Path, tmp_path: Path) -> N
     assert labels[1].text_backend == "test-map; adjusted by hand"
     assert close(labels[2].vad, VAD(0.0, 0.0, 1.0))
 
-    # Again: resumes at the one query left; the end of input stops it cleanly.
-    stdout = io.StringIO()
-    count = label_interactive(
-        queries,
-        out,
-        labeller="pat",
-        plain=True,
-        text_to_vad=fake_text_to_vad,
-        stdin=io.StringIO(""),
-        stdout=stdout,
-        motion="none",
-    )
-    assert count == 0 and "resuming: 3 of 4 already labelled" in stdout.getvalue()
+    # Again: resumes at the one query left; the end of input stops it cleanly, ending the prompt's line.
+    count, text = label_plain(queries, out, "")
+    assert count == 0 and "resuming: 3 of 4 already labelled" in text
+    assert text.endswith("V, A, D or words > \n")
 
 
 def test_plain_mode_writes_the_motion_as_a_gif(queries: Path, tmp_path: Path) -> None:
-    from vadcli.labeller.entry import label_interactive
-
-    stdout = io.StringIO()
     folder = tmp_path / "motions"
-    label_interactive(
-        queries,
-        tmp_path / "o.h5",
-        plain=True,
-        labeller="pat",
-        text_to_vad=fake_text_to_vad,
-        stdin=io.StringIO("q\n"),
-        stdout=stdout,
-        motion_dir=folder,
-    )
+    _, text = label_plain(queries, tmp_path / "o.h5", "q\n", motion="gif", motion_dir=folder)
     gifs = sorted(folder.glob("query-001-*.gif"))
     assert len(gifs) == 1 and gifs[0].read_bytes()[:6] == b"GIF89a"
-    assert f"motion: {gifs[0]}" in stdout.getvalue()
+    assert f"motion: {gifs[0]}" in text
 
 
 def test_word_lexicon_mapping() -> None:
@@ -608,11 +589,13 @@ def test_human_evaluator_plain_answers_in_random_order_and_resumes(tmp_path: Pat
     assert evaluator.choose(order[1].trajectory, EMOTIONS)[:2] == ["joy", "confidence"]
 
     # A new evaluator with the same answers file asks nothing (empty input) and answers the same.
-    again = HumanEvaluator(plain=True, stdin=io.StringIO(""), stdout=io.StringIO(), answers_path=answers_path)
+    printed = io.StringIO()
+    again = HumanEvaluator(plain=True, stdin=io.StringIO(""), stdout=printed, answers_path=answers_path)
     assert again.likert(first.trajectory, first.emotion_a, first.emotion_b) == 6.0
     assert len(AnswerLog(answers_path).answers) == 6
     with pytest.raises(Interrupted, match="unanswered"):
         again.likert(first.trajectory, "anger", "patience")
+    assert printed.getvalue().endswith("rating 1-7 > "), "the end of input stops it at the prompt"
 
 
 def test_parse_choices() -> None:

@@ -11,7 +11,8 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from vadcli.labeller.entry import label_interactive
-    from vadcli.labeller.human_eval import HumanEvaluator, Question
+    from vadcli.labeller.human_eval import HumanEvaluator
+    from vadcli.labeller.questions import Question
     from vadcli.labeller.store import LabelQueue, LabelStore
     from vadcli.labeller.video import write_mp4
 
@@ -20,7 +21,7 @@ __all__ = ["HumanEvaluator", "LabelQueue", "LabelStore", "Question", "label_inte
 _WHERE = {
     "label_interactive": "vadcli.labeller.entry",
     "HumanEvaluator": "vadcli.labeller.human_eval",
-    "Question": "vadcli.labeller.human_eval",
+    "Question": "vadcli.labeller.questions",
     "LabelQueue": "vadcli.labeller.store",
     "LabelStore": "vadcli.labeller.store",
     "write_mp4": "vadcli.labeller.video",

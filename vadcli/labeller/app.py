@@ -14,12 +14,13 @@ from typing import ClassVar
 
 from rich.text import Text
 from textual import work
-from textual.app import App, ComposeResult
+from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
-from textual.widgets import Footer, Input, Static
+from textual.widgets import Input, Static
 
 from vadcli.errors import VadError
 from vadcli.labeller.language import TextToVad
+from vadcli.labeller.motion_app import FRAME_CSS, MotionApp
 from vadcli.labeller.plain import try_numbers
 from vadcli.labeller.store import LabelQueue, make_label
 from vadcli.labeller.terminal_render import (
@@ -28,14 +29,7 @@ from vadcli.labeller.terminal_render import (
     picture_description,
     preferred_rows,
 )
-from vadcli.labeller.widgets import (
-    AnimationView,
-    HelpScreen,
-    VadSlider,
-    call_in_app,
-    playback_bindings,
-    playback_text,
-)
+from vadcli.labeller.widgets import AnimationView, VadSlider, call_in_app, playback_bindings
 from vadcli.session.model import StoredTrajectory
 from vadcli.types import VAD
 
@@ -68,18 +62,19 @@ class Mapping:
     backend: str
 
 
-class LabellerApp(App[None]):
+class LabellerApp(MotionApp):
     """Label the queries of a ``LabelQueue``; see ``LABEL_HELP`` for the keys."""
 
     TITLE = "vad label"
-    CSS = """
-    Screen { layout: vertical; }
-    #title { height: 1; background: $primary-background; color: $text; padding: 0 1; }
-    #playback { height: 1; padding: 0 1; }
+    CSS = (
+        FRAME_CSS
+        + """
+    #title { color: $text; }
     #question { height: 1; padding: 0 1; color: $text-muted; }
     #words { margin: 0 1; }
-    #status { height: 2; padding: 0 1; }
+    #status { height: 2; }
     """
+    )
 
     BINDINGS: ClassVar[list[BindingType]] = [
         Binding("enter", "accept", "accept"),
@@ -108,22 +103,15 @@ class LabellerApp(App[None]):
         self.input_name = input_name
         self.preparer = preparer or AnimationPreparer(robot)
         self.mapping: Mapping | None = None
-        self.started = time.monotonic()
         self.shown_uid: str | None = None
         self.transitions_ms: list[float] = []
         """Accept/skip/back/undo key -> next animation installed (includes saving the label)."""
         self.first_paints_ms: list[float] = []
         """Accept/skip/back/undo key -> first line of the next animation drawn."""
         self._pending: tuple[str, int, int] | None = None
-        self._bars = ("", "")
 
     # ------------------------------------------------------------------------------ layout
-    def compose(self) -> ComposeResult:
-        yield Static(id="title")
-        yield AnimationView(
-            id="animation", rows_for_width=lambda columns: preferred_rows(self.robot, columns)
-        )
-        yield Static(id="playback")
+    def _compose_answer(self) -> ComposeResult:
         yield Static(
             Text(
                 "How does this motion feel? Move the sliders, or type words with /, then Enter.", style="dim"
@@ -133,12 +121,12 @@ class LabellerApp(App[None]):
         for letter, axis, low, high in ANCHORS:
             yield VadSlider(letter, low, high, id=axis)
         yield Input(placeholder="a word or sentence, then Enter (/ to type here, Esc to leave)", id="words")
-        yield Static(id="status")
-        yield Footer()
 
-    @property
-    def view(self) -> AnimationView:
-        return self.query_one(AnimationView)
+    def _rows_for_width(self, columns: int) -> int | None:
+        return preferred_rows(self.robot, columns)
+
+    def _help_text(self) -> str:
+        return LABEL_HELP + f"\n\nThe picture: {picture_description(self.robot)}."
 
     def slider(self, axis: str) -> VadSlider:
         return self.query_one(f"#{axis}", VadSlider)
@@ -160,10 +148,6 @@ class LabellerApp(App[None]):
         self.preparer.close()
 
     # ------------------------------------------------------------------------------ showing
-    def _cells(self) -> tuple[int, int]:
-        size = self.view.size
-        return max(16, size.width), max(4, size.height)
-
     def _show_current(self, since: float | None = None, keep_sliders: bool = False) -> None:
         item = self.queue.current
         view = self.view
@@ -242,13 +226,9 @@ class LabellerApp(App[None]):
     def _error(self, message: str) -> None:
         self._status(message, error=True)
 
-    def _status(self, message: str, *, error: bool = False) -> None:
-        status = self.query_one("#status", Static)
-        status.update(Text(message, style="bold red" if error else ""))
-
     def _update_bars(self) -> None:
         queue = self.queue
-        minutes, seconds = divmod(int(time.monotonic() - self.started), 60)
+        elapsed = self._elapsed()
         position = "done" if queue.done else f"query {queue.index + 1} of {queue.total}"
         title = Text()
         title.append("vad label", style="bold")
@@ -259,7 +239,7 @@ class LabellerApp(App[None]):
         title.append(f"  ·  {queue.labelled} labelled")
         if queue.skipped:
             title.append(f", {len(queue.skipped)} skipped")
-        title.append(f"  ·  {minutes:02d}:{seconds:02d}  ·  ")
+        title.append(f"  ·  {elapsed}  ·  ")
         store = queue.store
         if store.save_error is not None:
             title.append(f"NOT SAVED: {store.save_error}", style="bold red")
@@ -267,11 +247,7 @@ class LabellerApp(App[None]):
             title.append("saving…", style="yellow")
         else:
             title.append(f"✓ {store.saved_labels} saved", style="green")
-        playback = playback_text(self.view, self.size.width)
-        if (title.plain, playback.plain) != self._bars:  # redraw only what changed
-            self._bars = (title.plain, playback.plain)
-            self.query_one("#title", Static).update(title)
-            self.query_one("#playback", Static).update(playback)
+        self._show_bars(title)
 
     def on_vad_slider_changed(self, event: VadSlider.Changed) -> None:
         self._update_bars()
@@ -403,23 +379,5 @@ class LabellerApp(App[None]):
     def action_focus_sliders(self) -> None:
         self.slider("valence").focus()
 
-    def action_toggle_play(self) -> None:
-        self.view.toggle()
-        self._update_bars()
-
-    def action_replay(self) -> None:
-        self.view.replay()
-
-    def action_speed(self, step: int) -> None:
-        self.view.faster(step)
-        self._update_bars()
-
-    def action_step(self, frames: int) -> None:
-        self.view.step(frames)
-        self._update_bars()
-
-    def action_help(self) -> None:
-        self.push_screen(HelpScreen(LABEL_HELP + f"\n\nThe picture: {picture_description(self.robot)}."))
-
-    async def action_quit(self) -> None:
-        self.exit()
+    def _playback_changed(self) -> None:
+        self._update_bars()  # the labeller shows a pause, speed or step at once

@@ -16,21 +16,15 @@ from collections.abc import Callable, Sequence
 from typing import ClassVar
 
 from rich.text import Text
-from textual.app import App, ComposeResult
+from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
-from textual.widgets import Footer, Static
+from textual.widgets import Static
 
 from vadcli.errors import InvalidInputError
-from vadcli.labeller.human_eval import (
-    LIKERT_POINTS,
-    Answer,
-    AnswerLog,
-    Question,
-    choice_answer,
-    likert_answer,
-)
+from vadcli.labeller.motion_app import FRAME_CSS, MotionApp
+from vadcli.labeller.questions import LIKERT_POINTS, Answer, AnswerLog, Question, choice_answer, likert_answer
 from vadcli.labeller.terminal_render import DEFAULT_FPS, AnimationPreparer, TerminalAnimation, preferred_rows
-from vadcli.labeller.widgets import AnimationView, HelpScreen, call_in_app, playback_bindings, playback_text
+from vadcli.labeller.widgets import call_in_app, playback_bindings
 
 EVAL_HELP = """[b]vad evaluate — human[/b]
 
@@ -42,16 +36,16 @@ EVAL_HELP = """[b]vad evaluate — human[/b]
 Press any key to close this help."""
 
 
-class EvaluationApp(App[None]):
+class EvaluationApp(MotionApp):
     TITLE = "vad evaluate"
-    CSS = """
-    Screen { layout: vertical; }
-    #title { height: 1; background: $primary-background; padding: 0 1; }
-    #playback { height: 1; padding: 0 1; }
+    CSS = (
+        FRAME_CSS
+        + """
     #question { height: 1; padding: 0 1; text-style: bold; }
     #choices { height: 3; padding: 0 1; }
-    #status { height: 1; padding: 0 1; }
+    #status { height: 1; }
     """
+    )
 
     BINDINGS: ClassVar[list[BindingType]] = [
         Binding("enter", "confirm", "confirm"),
@@ -82,32 +76,24 @@ class EvaluationApp(App[None]):
         self.index = 0
         self.picked: list[str] = []
         self.rating: int | None = None
-        self.started = time.monotonic()
         self.asked_at = time.monotonic()
         self.motion_numbers: dict[str, int] = {}
         self.waiting: list[Future[Answer]] = []
         """Futures of questions sent by ``ask``, answered in order."""
         self.progress = "preparing the evaluation …"
-        self._bars = ("", "")
         for question in self.questions:
             self.motion_numbers.setdefault(question.uid, len(self.motion_numbers) + 1)
 
-    def compose(self) -> ComposeResult:
-        yield Static(id="title")
-        yield AnimationView(id="animation", rows_for_width=self._rows_for_width)
-        yield Static(id="playback")
+    def _compose_answer(self) -> ComposeResult:
         yield Static(id="question")
         yield Static(id="choices")
-        yield Static(id="status")
-        yield Footer()
 
     def _rows_for_width(self, columns: int) -> int | None:
         question = self.current or (self.questions[0] if self.questions else None)
         return preferred_rows(question.trajectory.task.robot, columns) if question is not None else None
 
-    @property
-    def view(self) -> AnimationView:
-        return self.query_one(AnimationView)
+    def _help_text(self) -> str:
+        return EVAL_HELP
 
     @property
     def current(self) -> Question | None:
@@ -156,9 +142,6 @@ class EvaluationApp(App[None]):
         if self.current is None:
             self.view.show_message(message)
             self._status(message)
-
-    def _cells(self) -> tuple[int, int]:
-        return max(16, self.view.size.width), max(4, self.view.size.height)
 
     def _show(self, new_motion: bool) -> None:
         question = self.current
@@ -233,7 +216,7 @@ class EvaluationApp(App[None]):
         self.query_one("#choices", Static).update(text)
 
     def _update_bars(self) -> None:
-        minutes, seconds = divmod(int(time.monotonic() - self.started), 60)
+        elapsed = self._elapsed()
         question = self.current
         title = Text()
         title.append("vad evaluate", style="bold")
@@ -241,16 +224,9 @@ class EvaluationApp(App[None]):
         if question is not None:
             title.append(f"question {self.index + 1} of {len(self.questions)}", style="bold")
             title.append(f"  ·  motion {self.motion_numbers[question.uid]} of {len(self.motion_numbers)}")
-        title.append(f"  ·  {minutes:02d}:{seconds:02d}  ·  ")
+        title.append(f"  ·  {elapsed}  ·  ")
         title.append(f"✓ saved: {len(self.answer_log.answers)} answers", style="green")
-        playback = playback_text(self.view, self.size.width)
-        if (title.plain, playback.plain) != self._bars:  # redraw only what changed
-            self._bars = (title.plain, playback.plain)
-            self.query_one("#title", Static).update(title)
-            self.query_one("#playback", Static).update(playback)
-
-    def _status(self, message: str, error: bool = False) -> None:
-        self.query_one("#status", Static).update(Text(message, style="bold red" if error else ""))
+        self._show_bars(title)
 
     # ------------------------------------------------------------------------------ answering
     def action_pick(self, number: int) -> None:
@@ -304,22 +280,3 @@ class EvaluationApp(App[None]):
         following = self.current
         self._status("saved")
         self._show(following is None or following.uid != question.uid)
-
-    # ------------------------------------------------------------------------------ playback
-    def action_toggle_play(self) -> None:
-        self.view.toggle()
-
-    def action_replay(self) -> None:
-        self.view.replay()
-
-    def action_speed(self, step: int) -> None:
-        self.view.faster(step)
-
-    def action_step(self, frames: int) -> None:
-        self.view.step(frames)
-
-    def action_help(self) -> None:
-        self.push_screen(HelpScreen(EVAL_HELP))
-
-    async def action_quit(self) -> None:
-        self.exit()

@@ -63,6 +63,32 @@ def try_numbers(text: str) -> VAD | None:
     return VAD.parse(text)
 
 
+class PlainTalk:
+    """Talk with a person on two text streams: ``say`` writes a line, ``ask`` writes a prompt and reads
+    the answer (both flushed at once, so a piped script sees each prompt)."""
+
+    def __init__(self, stdin: TextIO, stdout: TextIO, *, newline_at_end: bool = False) -> None:
+        self.stdin = stdin
+        self.stdout = stdout
+        self.newline_at_end = newline_at_end
+        """Whether ``ask`` ends the prompt's line when the input ends (so what follows starts a line)."""
+
+    def say(self, text: str = "") -> None:
+        self.stdout.write(text + "\n")
+        self.stdout.flush()
+
+    def ask(self, prompt: str) -> str | None:
+        """The answer without surrounding whitespace; None at the end of the input."""
+        self.stdout.write(prompt)
+        self.stdout.flush()
+        line = self.stdin.readline()
+        if not line:
+            if self.newline_at_end:
+                self.say()
+            return None
+        return line.strip()
+
+
 class HasMotion(Protocol):
     @property
     def uid(self) -> str: ...
@@ -120,20 +146,8 @@ def run_plain(
     started = now()
     store = queue.store
     motions = MotionFiles(motion, motion_dir)
-
-    def say(text: str = "") -> None:
-        stdout.write(text + "\n")
-        stdout.flush()
-
-    def ask(prompt: str) -> str | None:
-        stdout.write(prompt)
-        stdout.flush()
-        line = stdin.readline()
-        if not line:
-            say()
-            return None
-        return line.rstrip("\r\n")
-
+    talk = PlainTalk(stdin, stdout, newline_at_end=True)
+    say, ask = talk.say, talk.ask
     say(
         f"vad label: {queue.total} queries → {store.output_path} (labeller {store.labeller}); "
         f"answer with V, A, D numbers or words; ? for help"

@@ -16,13 +16,16 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from vadcli.session.io import write_session
 from vadcli.session.model import Session, StoredTrajectory
 from vadcli.types import VAD
+
+if TYPE_CHECKING:
+    from vadcli.labeller.motion_app import MotionApp
 
 
 def demo_session(count: int = 6, seed: int = 0) -> Session:
@@ -45,6 +48,13 @@ def demo_session(count: int = 6, seed: int = 0) -> Session:
         trajectory = robot.simulate(task, controls, float(rng.uniform(0.15, 0.25)))
         items.append(StoredTrajectory(trajectory=trajectory, features=robot.features(trajectory), round=0))
     return Session(robot="vacuumbot", robot_spec=robot.spec.as_dict()).with_trajectories(items)
+
+
+def _screenshot(app: MotionApp, out_dir: Path, name: str) -> Path:
+    """Save what ``app`` shows now as ``out_dir/name``."""
+    path = out_dir / name
+    app.save_screenshot(path.name, str(out_dir))
+    return path
 
 
 def _to_png(svg: Path) -> Path | None:
@@ -82,21 +92,17 @@ async def _labeller_screenshot(session_path: Path, out_dir: Path) -> list[Path]:
             app.view.step(0)
             app._update_bars()
             await pilot.pause(0.1)
-            path = out_dir / "labeller.svg"
-            app.save_screenshot(path.name, str(out_dir))
-            written.append(path)
+            written.append(_screenshot(app, out_dir, "labeller.svg"))
             await pilot.press("escape", "question_mark")
             await pilot.pause(0.1)
-            path = out_dir / "labeller-help.svg"
-            app.save_screenshot(path.name, str(out_dir))
-            written.append(path)
+            written.append(_screenshot(app, out_dir, "labeller-help.svg"))
             await pilot.press("x", "q")
     return written
 
 
 async def _evaluation_screenshots(session: Session, out_dir: Path) -> list[Path]:
     from vadcli.labeller.eval_app import EvaluationApp
-    from vadcli.labeller.human_eval import AnswerLog, evaluation_questions
+    from vadcli.labeller.questions import AnswerLog, evaluation_questions
 
     emotions = ("sadness", "joy", "fear", "confidence")
     items = [(session.trajectories[i].trajectory, emotions[i % 4]) for i in range(2)]
@@ -109,14 +115,10 @@ async def _evaluation_screenshots(session: Session, out_dir: Path) -> list[Path]
         app.view.playing = False
         app.view.step(8)
         await pilot.pause(0.1)
-        path = out_dir / "evaluation-likert.svg"
-        app.save_screenshot(path.name, str(out_dir))
-        written.append(path)
+        written.append(_screenshot(app, out_dir, "evaluation-likert.svg"))
         await pilot.press("enter", "2")
         await pilot.pause(0.1)
-        path = out_dir / "evaluation-choice.svg"
-        app.save_screenshot(path.name, str(out_dir))
-        written.append(path)
+        written.append(_screenshot(app, out_dir, "evaluation-choice.svg"))
         await pilot.press("q")
     return written
 

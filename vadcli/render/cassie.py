@@ -35,19 +35,22 @@ from robots.cassie.model import (
 from vadcli.atomic import replacing
 from vadcli.errors import InvalidInputError
 from vadcli.render.common import (
-    check_size,
+    BACKGROUND_RGB,
+    SceneRenderer,
+    draw_caption_band,
     output_path,
-    save_gif,
-    save_image,
-    stack_frames,
     state_at,
-    strip_times,
 )
+from vadcli.render.common import BAND_RGB as BAND_RGB  # part of this renderer's interface
 from vadcli.render.common import font as _font
+from vadcli.render.common import frame_times as frame_times  # part of this renderer's interface
 from vadcli.types import FloatArray, Trajectory
 
 DEFAULT_SIZE = (640, 256)
 SUPERSAMPLE = 2
+BAND_SHARE = 0.1
+"""The caption band's share of a frame's height (it is at least 16 px); the terminal drawer cuts
+the band off."""
 THIGH = 0.5
 SHIN = 0.5
 HIP_HALF_WIDTH = 0.135
@@ -57,13 +60,8 @@ STEP_HEIGHT = 0.1
 TORSO = 0.35
 """Drawn length of the torso above the pelvis in the side view (m)."""
 
-BACKGROUND_RGB = (247, 244, 237)
 PANEL_RGB = (255, 253, 248)
 GRID_RGB = (228, 222, 210)
-BAND_RGB = (43, 45, 66)
-BAND_SHARE = 0.1
-"""Roughly the caption band's share of a frame's height (the terminal drawer cuts the band off)."""
-BAND_TEXT_RGB = (237, 242, 244)
 CONE_RGB = (244, 162, 97)
 KEEP_OUT_RGB = (252, 226, 204)
 KEEP_OUT_EDGE_RGB = (231, 111, 81)
@@ -340,13 +338,13 @@ def _draw_side(
 def _draw_scene(
     trajectory: Trajectory, time_s: float, caption: str | None, size: tuple[int, int]
 ) -> Image.Image:
-    if trajectory.task.robot != "cassie":
+    if trajectory.task.robot != Cassie.spec.name:
         raise InvalidInputError(f"the Cassie renderer cannot draw a {trajectory.task.robot!r} trajectory")
     width, height = size[0] * SUPERSAMPLE, size[1] * SUPERSAMPLE
     unit = SUPERSAMPLE * max(0.5, min(size) / 256)
     image = Image.new("RGB", (width, height), BACKGROUND_RGB)
     draw = ImageDraw.Draw(image)
-    band = max(16, round(size[1] * 0.1)) * SUPERSAMPLE
+    band = max(16, round(size[1] * BAND_SHARE)) * SUPERSAMPLE
     t = float(np.clip(time_s, 0.0, trajectory.duration_s))
     gait = _gait(trajectory)
     pad = 4 * SUPERSAMPLE
@@ -369,19 +367,7 @@ def _draw_scene(
         font=small,
     )
 
-    draw.rectangle((0, 0, width, band), fill=BAND_RGB)
-    font = _font(max(8, round(band * 0.55)))
-    text_pad = band * 0.35
-    label = f"t = {t:5.2f} s"
-    label_width = draw.textlength(label, font=font)
-    draw.text((width - text_pad - label_width, band / 2), label, fill=BAND_TEXT_RGB, font=font, anchor="lm")
-    if caption:
-        room = width - 3 * text_pad - label_width
-        text, kept = caption, caption
-        while kept and draw.textlength(text, font=font) > room:
-            kept = kept[:-1]
-            text = kept + "…"
-        draw.text((text_pad, band / 2), text, fill=BAND_TEXT_RGB, font=font, anchor="lm")
+    draw_caption_band(draw, width, band, t, caption)
     return image.reduce(SUPERSAMPLE) if SUPERSAMPLE > 1 else image
 
 
@@ -399,64 +385,13 @@ def _gait(trajectory: Trajectory) -> Gait:
     return gait
 
 
-def draw_frame(
-    trajectory: Trajectory, time_s: float, *, caption: str | None = None, size: tuple[int, int] = DEFAULT_SIZE
-) -> Image.Image:
-    """One RGB frame of ``trajectory`` at ``time_s`` seconds (clamped to [0, duration])."""
-    if not math.isfinite(time_s):
-        raise InvalidInputError(f"time must be a finite number of seconds, got {time_s!r}")
-    return _draw_scene(trajectory, float(time_s), caption, check_size(size))
-
-
-def frame_times(trajectory: Trajectory, fps: float) -> FloatArray:
-    """Times of the animation frames: every 1/fps s from 0, then the final time."""
-    if not (math.isfinite(fps) and 0.0 < fps <= 100.0):
-        raise InvalidInputError(f"fps must lie in (0, 100], got {fps!r}")
-    count = math.ceil(trajectory.duration_s * fps - 1e-9)
-    return np.append(np.arange(count) / fps, trajectory.duration_s)
-
-
-def frames(
-    trajectory: Trajectory,
-    fps: float = 20.0,
-    size: tuple[int, int] = DEFAULT_SIZE,
-    *,
-    caption: str | None = None,
-) -> list[Image.Image]:
-    """Frames at ``fps`` in real time (see ``frame_times``)."""
-    size = check_size(size)
-    return [_draw_scene(trajectory, float(t), caption, size) for t in frame_times(trajectory, fps)]
-
-
-def write_gif(
-    trajectory: Trajectory,
-    path: str | Path,
-    caption: str | None = None,
-    *,
-    fps: float = 20.0,
-    size: tuple[int, int] = DEFAULT_SIZE,
-    hold_s: float = 1.0,
-) -> Path:
-    """An animated, looping GIF in real time; the last frame is held ``hold_s`` seconds."""
-    return save_gif(frames(trajectory, fps, size, caption=caption), path, fps=fps, hold_s=hold_s)
-
-
-def write_strip(
-    trajectory: Trajectory,
-    path: str | Path,
-    frames: int = 6,
-    caption: str | None = None,
-    *,
-    size: tuple[int, int] = DEFAULT_SIZE,
-) -> Path:
-    """A PNG of ``frames`` frames evenly spaced in time, stacked top to bottom, under a caption."""
-    times = strip_times(trajectory.duration_s, frames)
-    size = check_size(size)
-    images = [_draw_scene(trajectory, float(t), None, size) for t in times]
-    strip = stack_frames(
-        images, size, caption, header_fraction=0.1, header_rgb=BACKGROUND_RGB, text_rgb=BAND_RGB
-    )
-    return save_image(strip, path, format="PNG")
+# The module's interface (``draw_frame``, ``frames``, ``write_gif``, ``write_strip``), shared with every
+# renderer; only the drawing and the strip's header are Cassie's.
+RENDERER = SceneRenderer(_draw_scene, DEFAULT_SIZE, strip_header_fraction=0.1)
+draw_frame = RENDERER.draw_frame
+frames = RENDERER.frames
+write_gif = RENDERER.write_gif
+write_strip = RENDERER.write_strip
 
 
 # ------------------------------------------------------------------------------------ exports

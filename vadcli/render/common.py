@@ -1,8 +1,12 @@
-"""Pieces every robot's renderer shares: the font, frame-size checks, the state at a time, and the
-captioned PNG strip of frames."""
+"""Pieces every robot's renderer shares: the font, frame-size checks, the state at a time, the caption
+band, the captioned PNG strip of frames, the looping GIF, and ``SceneRenderer``, which turns a robot's
+one drawing function into its module's ``draw_frame``, ``frames``, ``write_gif`` and ``write_strip``."""
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
@@ -13,6 +17,17 @@ from vadcli.atomic import replacing
 from vadcli.errors import InvalidInputError, OutputError
 from vadcli.types import FloatArray, Trajectory
 
+RGB = tuple[int, int, int]
+Scene = Callable[[Trajectory, float, str | None, tuple[int, int]], Image.Image]
+"""A robot's drawing: (trajectory, time in s, caption or None, checked (width, height)) -> RGB frame."""
+
+BACKGROUND_RGB = (247, 244, 237)
+"""The paper every renderer draws on; also the strip's header."""
+BAND_RGB = (43, 45, 66)
+"""The caption band across the top of every frame (the terminal drawer finds the band by this colour);
+also the strip's caption."""
+BAND_TEXT_RGB = (237, 242, 244)
+"""The caption and the time in the band."""
 STRIP_GAP = 4
 """Pixels between the frames of a strip."""
 
@@ -38,6 +53,30 @@ def font(size: int) -> ImageFont.FreeTypeFont | ImageFont.ImageFont:
         return ImageFont.load_default(size=size)
     except (TypeError, OSError):  # Pillow without FreeType: the fixed bitmap font
         return ImageFont.load_default()
+
+
+def draw_caption_band(
+    draw: ImageDraw.ImageDraw,
+    width: float,
+    band: float,
+    time_s: float,
+    caption: str | None,
+) -> None:
+    """The band (``BAND_RGB``) across the top ``band`` px of a ``width`` px image: ``t = 1.23 s`` on the
+    right and ``caption`` on the left, cut with "…" where it would run into the time."""
+    draw.rectangle((0, 0, width, band), fill=BAND_RGB)
+    text_font = font(max(8, round(band * 0.55)))
+    pad = band * 0.35
+    label = f"t = {time_s:5.2f} s"
+    label_width = draw.textlength(label, font=text_font)
+    draw.text((width - pad - label_width, band / 2), label, fill=BAND_TEXT_RGB, font=text_font, anchor="lm")
+    if caption:
+        room = width - 3 * pad - label_width
+        text, kept = caption, caption
+        while kept and draw.textlength(text, font=text_font) > room:
+            kept = kept[:-1]
+            text = kept + "…"
+        draw.text((pad, band / 2), text, fill=BAND_TEXT_RGB, font=text_font, anchor="lm")
 
 
 def stack_frames(
@@ -73,6 +112,14 @@ def output_path(path: str | Path) -> Path:
     except OSError as error:
         raise OutputError(f"{target}: cannot create its folder ({error.strerror or error})") from None
     return target
+
+
+def frame_times(trajectory: Trajectory, fps: float) -> FloatArray:
+    """Times of the animation frames: every 1/fps s from 0, then the final time."""
+    if not (math.isfinite(fps) and 0.0 < fps <= 100.0):
+        raise InvalidInputError(f"fps must lie in (0, 100], got {fps!r}")
+    count = math.ceil(trajectory.duration_s * fps - 1e-9)
+    return np.append(np.arange(count) / fps, trajectory.duration_s)
 
 
 def strip_times(duration_s: float, frames: int) -> FloatArray:
@@ -119,3 +166,82 @@ def save_gif(images: list[Image.Image], path: str | Path, *, fps: float, hold_s:
         loop=0,
         optimize=False,
     )
+
+
+@dataclass(frozen=True)
+class SceneRenderer:
+    """A robot's renderer from its one drawing (``scene``): single frames, frames in real time, a
+    looping GIF and a PNG strip. A renderer module exposes the bound methods as its functions
+    (``draw_frame = RENDERER.draw_frame``); ``size=None`` means ``default_size``."""
+
+    scene: Scene
+    default_size: tuple[int, int]
+    strip_header_fraction: float
+    """The strip's caption header, as a share of one frame's height (at least 18 px)."""
+    strip_header_rgb: RGB = BACKGROUND_RGB
+    strip_text_rgb: RGB = BAND_RGB
+
+    def _size(self, size: tuple[int, int] | None) -> tuple[int, int]:
+        return check_size(self.default_size if size is None else size)
+
+    def draw_frame(
+        self,
+        trajectory: Trajectory,
+        time_s: float,
+        *,
+        caption: str | None = None,
+        size: tuple[int, int] | None = None,
+    ) -> Image.Image:
+        """One RGB frame of ``trajectory`` at ``time_s`` seconds (clamped to [0, duration])."""
+        if not math.isfinite(time_s):
+            raise InvalidInputError(f"time must be a finite number of seconds, got {time_s!r}")
+        return self.scene(trajectory, float(time_s), caption, self._size(size))
+
+    def frames(
+        self,
+        trajectory: Trajectory,
+        fps: float = 20.0,
+        size: tuple[int, int] | None = None,
+        *,
+        caption: str | None = None,
+    ) -> list[Image.Image]:
+        """Frames at ``fps`` in real time (see ``frame_times``)."""
+        checked = self._size(size)
+        return [self.scene(trajectory, float(t), caption, checked) for t in frame_times(trajectory, fps)]
+
+    def write_gif(
+        self,
+        trajectory: Trajectory,
+        path: str | Path,
+        caption: str | None = None,
+        *,
+        fps: float = 20.0,
+        size: tuple[int, int] | None = None,
+        hold_s: float = 1.0,
+    ) -> Path:
+        """An animated, looping GIF in real time; the last frame is held ``hold_s`` seconds."""
+        return save_gif(self.frames(trajectory, fps, size, caption=caption), path, fps=fps, hold_s=hold_s)
+
+    def write_strip(
+        self,
+        trajectory: Trajectory,
+        path: str | Path,
+        frames: int = 6,
+        caption: str | None = None,
+        *,
+        size: tuple[int, int] | None = None,
+    ) -> Path:
+        """A PNG of ``frames`` frames evenly spaced in time, stacked top to bottom, each labelled with
+        its time, under a header with ``caption`` (none when the caption is empty)."""
+        times = strip_times(trajectory.duration_s, frames)
+        checked = self._size(size)
+        images = [self.scene(trajectory, float(t), None, checked) for t in times]
+        strip = stack_frames(
+            images,
+            checked,
+            caption,
+            header_fraction=self.strip_header_fraction,
+            header_rgb=self.strip_header_rgb,
+            text_rgb=self.strip_text_rgb,
+        )
+        return save_image(strip, path, format="PNG")

@@ -11,36 +11,26 @@ the inside of every shape keeps its exact colour (``DUST_RGB``, ``CART_RGB``).
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 from PIL import Image, ImageDraw
 
 from robots.vacuumbot.model import ARM_PIVOT_HEIGHT, CART_HEIGHT, CART_WIDTH, WORLD_WIDTH, tip_position
-from vadcli.errors import InvalidInputError
-from vadcli.render.common import (
-    check_size,
-    save_gif,
-    save_image,
-    stack_frames,
-    state_at,
-    strip_times,
-)
-from vadcli.render.common import font as _font
-from vadcli.types import FloatArray, Trajectory
+from vadcli.render.common import BACKGROUND_RGB, SceneRenderer, draw_caption_band, state_at
+from vadcli.render.common import BAND_RGB as BAND_RGB  # part of this renderer's interface
+from vadcli.render.common import frame_times as frame_times  # part of this renderer's interface
+from vadcli.types import Trajectory
 
 DEFAULT_SIZE = (640, 200)
 VIEW_HEIGHT = 320.0
 """World height (px above the floor) that fits in the drawing area."""
 SUPERSAMPLE = 2
+BAND_SHARE = 0.12
+"""The caption band's share of a frame's height (it is at least 16 px); the terminal drawer cuts
+the band off."""
 
-BACKGROUND_RGB = (247, 244, 237)
 GROUND_RGB = (233, 226, 211)
 FLOOR_RGB = (92, 84, 112)
-BAND_RGB = (43, 45, 66)
-BAND_SHARE = 0.12
-"""Roughly the caption band's share of a frame's height (the terminal drawer cuts the band off)."""
-BAND_TEXT_RGB = (237, 242, 244)
 TRACE_RGB = (168, 218, 220)
 SHADOW_RGB = (214, 206, 190)
 DUST_RGB = (127, 85, 57)
@@ -67,7 +57,7 @@ class _Layout:
     def __init__(self, size: tuple[int, int]) -> None:
         width, height = size
         self.width, self.height = width * SUPERSAMPLE, height * SUPERSAMPLE
-        self.band = max(16, round(height * 0.12)) * SUPERSAMPLE
+        self.band = max(16, round(height * BAND_SHARE)) * SUPERSAMPLE
         ground = max(8, round(height * 0.08)) * SUPERSAMPLE
         self.floor = self.height - ground
         self.scale = min(self.width / WORLD_WIDTH, (self.floor - self.band) / VIEW_HEIGHT)
@@ -161,83 +151,14 @@ def _draw_scene(
     joint = max(2.0, layout.length(9.0))
     draw.ellipse((pivot[0] - joint, pivot[1] - joint, pivot[0] + joint, pivot[1] + joint), fill=JOINT_RGB)
 
-    # Caption band.
-    draw.rectangle((0, 0, layout.width, layout.band), fill=BAND_RGB)
-    font = _font(max(8, round(layout.band * 0.55)))
-    pad = layout.band * 0.35
-    label = f"t = {t:5.2f} s"
-    label_width = draw.textlength(label, font=font)
-    draw.text(
-        (layout.width - pad - label_width, layout.band / 2), label, fill=BAND_TEXT_RGB, font=font, anchor="lm"
-    )
-    if caption:
-        room = layout.width - 3 * pad - label_width
-        text, kept = caption, caption
-        while kept and draw.textlength(text, font=font) > room:
-            kept = kept[:-1]
-            text = kept + "…"
-        draw.text((pad, layout.band / 2), text, fill=BAND_TEXT_RGB, font=font, anchor="lm")
-
+    draw_caption_band(draw, layout.width, layout.band, t, caption)
     return image.reduce(SUPERSAMPLE) if SUPERSAMPLE > 1 else image
 
 
-def draw_frame(
-    trajectory: Trajectory, time_s: float, *, caption: str | None = None, size: tuple[int, int] = DEFAULT_SIZE
-) -> Image.Image:
-    """One RGB frame of ``trajectory`` at ``time_s`` seconds (clamped to [0, duration])."""
-    if not math.isfinite(time_s):
-        raise InvalidInputError(f"time must be a finite number of seconds, got {time_s!r}")
-    return _draw_scene(trajectory, float(time_s), caption, check_size(size))
-
-
-def frame_times(trajectory: Trajectory, fps: float) -> FloatArray:
-    """Times of the animation frames: every 1/fps s from 0, then the final time."""
-    if not (math.isfinite(fps) and 0.0 < fps <= 100.0):
-        raise InvalidInputError(f"fps must lie in (0, 100], got {fps!r}")
-    duration = trajectory.duration_s
-    count = math.ceil(duration * fps - 1e-9)
-    return np.append(np.arange(count) / fps, duration)
-
-
-def frames(
-    trajectory: Trajectory,
-    fps: float = 20.0,
-    size: tuple[int, int] = DEFAULT_SIZE,
-    *,
-    caption: str | None = None,
-) -> list[Image.Image]:
-    """Frames at ``fps`` in real time (see ``frame_times``)."""
-    size = check_size(size)
-    return [_draw_scene(trajectory, float(t), caption, size) for t in frame_times(trajectory, fps)]
-
-
-def write_gif(
-    trajectory: Trajectory,
-    path: str | Path,
-    *,
-    fps: float = 20.0,
-    caption: str | None = None,
-    size: tuple[int, int] = DEFAULT_SIZE,
-    hold_s: float = 1.0,
-) -> Path:
-    """An animated, looping GIF in real time; the last frame is held ``hold_s`` seconds."""
-    return save_gif(frames(trajectory, fps, size, caption=caption), path, fps=fps, hold_s=hold_s)
-
-
-def write_strip(
-    trajectory: Trajectory,
-    path: str | Path,
-    *,
-    frames: int = 6,
-    caption: str | None = None,
-    size: tuple[int, int] = DEFAULT_SIZE,
-) -> Path:
-    """A PNG of ``frames`` frames evenly spaced in time, stacked top to bottom, each labelled with its
-    time, under a header with ``caption``."""
-    times = strip_times(trajectory.duration_s, frames)
-    size = check_size(size)
-    images = [_draw_scene(trajectory, float(t), None, size) for t in times]
-    strip = stack_frames(
-        images, size, caption, header_fraction=0.14, header_rgb=BACKGROUND_RGB, text_rgb=BAND_RGB
-    )
-    return save_image(strip, path, format="PNG")
+# The module's interface (``draw_frame``, ``frames``, ``write_gif``, ``write_strip``), shared with every
+# renderer; only the drawing and the strip's header are VacuumBot's.
+RENDERER = SceneRenderer(_draw_scene, DEFAULT_SIZE, strip_header_fraction=0.14)
+draw_frame = RENDERER.draw_frame
+frames = RENDERER.frames
+write_gif = RENDERER.write_gif
+write_strip = RENDERER.write_strip
