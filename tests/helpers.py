@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from dataclasses import replace
+from pathlib import Path
 
 from robots.vacuumbot import VacuumBot
 from vadcli.commands import label, query, train
@@ -11,6 +14,27 @@ from vadcli.session.model import Label, Session, StoredTrajectory
 from vadcli.types import VAD
 
 FAST = {"base_iterations": 20, "style_iterations": 40}
+REPOSITORY = Path(__file__).resolve().parent.parent
+"""The checkout these tests run in (its docs/, vadcli/data/, ...)."""
+
+
+def vad(
+    *args: str, stdin: bytes | None = None, cwd: Path | None = None
+) -> subprocess.CompletedProcess[bytes]:
+    return subprocess.run(
+        [sys.executable, "-m", "vadcli", *args], input=stdin, capture_output=True, cwd=cwd, timeout=300
+    )
+
+
+def one_line_error(result: subprocess.CompletedProcess[bytes], *fragments: str) -> str:
+    err = result.stderr.decode()
+    assert result.returncode != 0
+    assert "Traceback" not in err
+    lines = [line for line in err.strip().splitlines() if line.startswith("error:")]
+    assert len(lines) == 1, err
+    for fragment in fragments:
+        assert fragment in lines[0], err
+    return lines[0]
 
 
 def straight_trajectory(start: float = 100.0, dust: float = 700.0) -> StoredTrajectory:

@@ -536,24 +536,14 @@ def version() -> None:
 
 
 def _mount_sub_apps() -> None:
-    try:
-        from vadcli.cli_lexicon import lexicon_app
+    """The commands that live in their own CLI modules (each imports only light modules at load)."""
+    from vadcli import cli_eval
+    from vadcli.cli_lexicon import lexicon_app
+    from vadcli.cli_lm import lm_app
 
-        app.add_typer(lexicon_app, name="lexicon", help="Word lexicons: look up words, add NRC or CSV files.")
-    except ImportError:  # pragma: no cover - the lexicon package is part of vad
-        pass
-    try:
-        from vadcli.cli_eval import register
-
-        register(app)
-    except ImportError:  # pragma: no cover
-        pass
-    try:
-        from vadcli.cli_lm import lm_app
-
-        app.add_typer(lm_app, name="lm", help="The EmoBank-tuned sentence model: train, evaluate, baselines.")
-    except ImportError:
-        pass
+    app.add_typer(lexicon_app, name="lexicon", help="Word lexicons: look up words, add NRC or CSV files.")
+    cli_eval.register(app)
+    app.add_typer(lm_app, name="lm", help="The EmoBank-tuned sentence model: train, evaluate, baselines.")
 
 
 _mount_sub_apps()

@@ -41,13 +41,14 @@ from lexicon import (
     unregister_lexicon,
 )
 from lexicon.registry import data_dir, index_path
+from tests.helpers import REPOSITORY
 from vadcli.cli_lexicon import lexicon_app, parse_scale
 from vadcli.errors import InvalidInputError, InvalidOptionError, UnknownWordError
 from vadcli.types import VAD
 
 pytestmark = pytest.mark.filterwarnings("error")
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = REPOSITORY
 
 NRC_V1_ROWS = [  # invented words; the 'joy'-like row uses the anchor example of the brief
     ("glimmerjoy", 0.980, 0.824, 0.794),

@@ -25,12 +25,12 @@ import numpy as np
 import pytest
 
 import vadcli
+from tests.helpers import REPOSITORY
 from vadcli.registry import BUILT_IN
 from vadcli.session.io import read_session
 
-REPOSITORY = Path(__file__).resolve().parents[1]
 GUIDE = REPOSITORY / "docs" / "robots.md"
-CONTRACT = REPOSITORY / "tests" / "test_robot_contract.py"
+CONTRACT = REPOSITORY / "tests" / "integration" / "test_robot_contract.py"
 ROBOT = "pointmass"
 
 BROKEN_MODULE = """\

@@ -11,30 +11,11 @@ import h5py
 import numpy as np
 import pytest
 
-from tests.helpers import small_session
+from tests.helpers import one_line_error, small_session, vad
 from vadcli.session import read_session, write_session
 from vadcli.session import schema as S
 
 FAST = ["--batch", "3", "--base-iterations", "10", "--style-iterations", "20"]
-
-
-def vad(
-    *args: str, stdin: bytes | None = None, cwd: Path | None = None
-) -> subprocess.CompletedProcess[bytes]:
-    return subprocess.run(
-        [sys.executable, "-m", "vadcli", *args], input=stdin, capture_output=True, cwd=cwd, timeout=300
-    )
-
-
-def one_line_error(result: subprocess.CompletedProcess[bytes], *fragments: str) -> str:
-    err = result.stderr.decode()
-    assert result.returncode != 0
-    assert "Traceback" not in err
-    lines = [line for line in err.strip().splitlines() if line.startswith("error:")]
-    assert len(lines) == 1, err
-    for fragment in fragments:
-        assert fragment in lines[0], err
-    return lines[0]
 
 
 def test_version_names_the_tool_and_the_session_format() -> None:

@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from lexicon import EVALUATION_EMOTIONS
+from tests.helpers import REPOSITORY
 from vadcli import api as vad
 from vadcli.errors import (
     InvalidInputError,
@@ -33,7 +34,7 @@ from vadcli.planning import PlanSettings
 from vadcli.registry import load_robot
 from vadcli.types import VAD, Trajectory
 
-DOC = Path(__file__).resolve().parents[1] / "docs" / "api.md"
+DOC = REPOSITORY / "docs" / "api.md"
 
 
 def python_blocks(text: str) -> list[str]:

@@ -1,7 +1,8 @@
 """The contract every registered robot keeps: built-in ones and any installed through ``vad.robots``.
 
 Each test runs once per name in ``robot_names()``, so a robot registered later (a plug-in package in the
-same environment) is checked too: ``pytest tests/test_robot_contract.py -k pointmass`` runs the contract
+same environment) is checked too:
+``pytest tests/integration/test_robot_contract.py -k pointmass`` runs the contract
 on the robot called ``pointmass`` alone. A robot's parts are reached through its registry entry only
 (the planner it names decides which protocol its mathematics must offer); no test knows a robot by name.
 

@@ -14,7 +14,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from tests.helpers import small_session
+from tests.helpers import REPOSITORY, small_session
 from vadcli.errors import InvalidInputError, OutputError, SessionFileError
 from vadcli.session import read_session, write_session
 from vadcli.session import schema as S
@@ -195,7 +195,7 @@ def test_merge_combines_files_and_rejects_mixed_robots() -> None:
 
 
 def test_layout_doc_is_generated_from_the_schema() -> None:
-    doc = (Path(__file__).parent.parent / "docs" / "session-format.md").read_text(encoding="utf-8")
+    doc = (REPOSITORY / "docs" / "session-format.md").read_text(encoding="utf-8")
     assert S.layout_markdown() in doc
 
 
@@ -206,7 +206,7 @@ def test_a_nul_in_label_text_is_refused_before_anything_is_written() -> None:
 
 
 def test_results_layout_doc_is_generated_from_the_schema() -> None:
-    doc = (Path(__file__).parent.parent / "docs" / "session-format.md").read_text(encoding="utf-8")
+    doc = (REPOSITORY / "docs" / "session-format.md").read_text(encoding="utf-8")
     assert S.results_layout_markdown() in doc
 
 

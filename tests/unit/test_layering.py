@@ -24,7 +24,9 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
+from tests.helpers import REPOSITORY
+
+ROOT = REPOSITORY
 PACKAGES = ("vadcli", "robots", "lexicon")
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("vadcli", "vadcli.errors", "vadcli.types", "vadcli.defaults", "vadcli.seeding", "vadcli.atomic",

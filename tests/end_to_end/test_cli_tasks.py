@@ -7,13 +7,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.test_cli import one_line_error, vad
+from tests.helpers import REPOSITORY, one_line_error, vad
 from vadcli.registry import entry_for
 from vadcli.session.io import read_session
 
-CASSIE_MODEL = str(
-    Path(__file__).resolve().parent.parent / "vadcli" / "data" / "default_models" / "cassie.h5"
-)
+CASSIE_MODEL = str(REPOSITORY / "vadcli" / "data" / "default_models" / "cassie.h5")
 VACUUMBOT_MODEL = CASSIE_MODEL.replace("cassie.h5", "vacuumbot.h5")
 
 

@@ -12,8 +12,7 @@ import pytest
 from PIL import Image
 
 from robots.vacuumbot import VacuumBot
-from tests.helpers import small_session
-from tests.test_cli import one_line_error, vad
+from tests.helpers import one_line_error, small_session, vad
 from vadcli.session import read_session, write_session
 
 

@@ -10,10 +10,11 @@ import numpy as np
 import pytest
 
 from lexicon.sentence import ARTEFACT_PATH, SentenceModel, load_sentence_model, meta_path_for
+from tests.helpers import REPOSITORY
 from vadcli.errors import InvalidInputError
 from vadcli.types import VAD
 
-EMOBANK = Path(__file__).resolve().parents[2] / "shared" / "data" / "emobank" / "emobank.csv"
+EMOBANK = REPOSITORY.parent / "shared" / "data" / "emobank" / "emobank.csv"
 
 
 @pytest.fixture(scope="module")

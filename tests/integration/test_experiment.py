@@ -237,7 +237,7 @@ def test_a_version_1_results_file_resumes(tmp_path: Path, serial_outcome: Any) -
     """A sweep stopped under the old format goes on: its run is kept, the file is rewritten as version 2."""
     import h5py
 
-    from tests.test_session import _flat, write_version_1
+    from tests.unit.test_session import _flat, write_version_1
     from vadcli.cli_eval import run_experiment
     from vadcli.console import NULL_REPORTER
     from vadcli.session import schema
