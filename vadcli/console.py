@@ -10,6 +10,17 @@ from contextlib import contextmanager
 from typing import Any, Protocol
 
 
+def printable(text: object, limit: int = 200) -> str:
+    """Text from a file (or any stranger) made safe to print: control characters (ESC, BEL, CR, ...)
+    shown as ``\\x1b``-style escapes, and cut to ``limit`` characters with "…". It stays plain text:
+    print it with rich's ``markup=False`` or pass it through ``rich.markup.escape``."""
+    value = str(text)
+    out = "".join(
+        ch if ch.isprintable() or ch == " " else ch.encode("unicode_escape").decode("ascii") for ch in value
+    )
+    return out if len(out) <= limit else out[: limit - 1] + "…"
+
+
 class ProgressTask(Protocol):
     def advance(self, amount: float = 1.0) -> None: ...
 
