@@ -37,7 +37,7 @@ from vadcli.errors import InvalidInputError, InvalidOptionError
 from vadcli.planning import PlanRequest, PlanSettings, plan
 from vadcli.queries import QueryTarget
 from vadcli.seeding import stream
-from vadcli.session.model import ModelRecord, StoredTrajectory
+from vadcli.session.model import AnswerRecord, ModelRecord, StoredTrajectory
 from vadcli.types import VAD, FloatArray, Task, Trajectory
 
 if TYPE_CHECKING:
@@ -218,35 +218,8 @@ def evaluation_items(
     return items
 
 
-@dataclass(frozen=True)
-class EvaluationRecord:
-    """Everything asked about one evaluation trajectory and every answer, for audit."""
-
-    index: int
-    uid: str
-    emotion: str
-    role: str
-    task_index: int
-    task_seed: int
-    success: bool
-    """The trajectory meets the task's success constraint."""
-    pair: tuple[str, str] | None = None
-    rating: float | None = None
-    quality: float | None = None
-    offered: tuple[str, ...] = ()
-    choices: tuple[str, ...] = ()
-    top1: bool | None = None
-    top2: bool | None = None
-    perceived: tuple[float, float, float] | None = None
-    """The simulated human's VAD label (simulated evaluator only)."""
-
-    def as_dict(self) -> dict[str, Any]:
-        data = asdict(self)
-        data["pair"] = list(self.pair) if self.pair else None
-        data["offered"] = list(self.offered)
-        data["choices"] = list(self.choices)
-        data["perceived"] = list(self.perceived) if self.perceived else None
-        return data
+EvaluationRecord = AnswerRecord
+"""Everything asked about one evaluation trajectory and every answer (one record type, in the schema)."""
 
 
 @dataclass(frozen=True)

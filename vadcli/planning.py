@@ -30,6 +30,10 @@ if TYPE_CHECKING:
 Progress = Callable[[int, int], None]
 
 
+MAX_ITERATIONS = 100_000
+"""The largest iteration cap of a solve (``--base-iterations``, ``--style-iterations``)."""
+
+
 @dataclass(frozen=True)
 class PlanSettings:
     """The style weight and the iteration caps of every planner (the command line's --alpha, ...)."""
@@ -46,9 +50,10 @@ class PlanSettings:
             raise InvalidOptionError(f"--alpha must be a non-negative number, got {self.alpha}")
         for name in ("base_iterations", "style_iterations"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= MAX_ITERATIONS:
                 raise InvalidOptionError(
-                    f"--{name.replace('_', '-')} must be a whole number >= 0, got {value}"
+                    f"--{name.replace('_', '-')} must be a whole number in "
+                    f"[0, {MAX_ITERATIONS:,}], got {value}"
                 )
 
 
@@ -90,8 +95,9 @@ def plan(
     terms = style_terms(entry, model, [r.target for r in requests], settings.alpha)
     tasks = [r.task for r in requests]
     with report.progress(description, total=max(len(tasks), 1)) as bar:
-        trajectories = _PLANNERS[entry.planner](robot_model, tasks, terms, settings, bar.update)
-    return [
+        batch = _Batch(robot_model, list(tasks), list(terms), settings, bar.update)
+        trajectories = _PLANNERS[entry.planner](batch)
+    items = [
         StoredTrajectory(
             trajectory=trajectory,
             features=robot_model.features(trajectory),
@@ -104,6 +110,13 @@ def plan(
         )
         for request, trajectory in zip(requests, trajectories, strict=True)
     ]
+    missed = failed(items)
+    if missed:
+        report.warn(
+            f"{len(missed)} of {len(items)} trajectories miss the task's success constraint "
+            f"(flagged in their solver records, kept all the same): {missed}"
+        )
+    return items
 
 
 def style_terms(
@@ -139,46 +152,43 @@ def sample_tasks(robot: Robot, seeds: Sequence[int]) -> list[Task]:
 
 
 # ----------------------------------------------------------------------------------------- planners
-Planner = Callable[
-    ["Robot", Sequence["Task"], Sequence["StyleTerm"], PlanSettings, Progress], list["Trajectory"]
-]
-"""(robot, tasks, style terms, settings, progress(done, total)) -> one optimised trajectory per task."""
+@dataclass(frozen=True)
+class _Batch:
+    """What a planner is handed: one trajectory to optimise per task, with its style term."""
+
+    robot: Robot
+    tasks: list[Task]
+    terms: list[StyleTerm]
+    settings: PlanSettings
+    progress: Progress
+    """progress(done, total)"""
 
 
-def _plan_by_shooting(
-    robot: Robot,
-    tasks: Sequence[Task],
-    terms: Sequence[StyleTerm],
-    settings: PlanSettings,
-    progress: Progress,
-) -> list[Trajectory]:
+def _plan_by_shooting(batch: _Batch) -> list[Trajectory]:
     """Torch single shooting, the whole batch at once (progress in iterations)."""
     from vadcli.optim.shooting import PlanOptions
     from vadcli.optim.shooting import plan as shoot
 
     options = PlanOptions(
-        base_iterations=settings.base_iterations,
-        style_iterations=settings.style_iterations,
+        base_iterations=batch.settings.base_iterations,
+        style_iterations=batch.settings.style_iterations,
         restarts=defaults.RESTARTS,
     )
-    return shoot(robot, tasks, list(terms), options, progress=progress)  # type: ignore[arg-type]
+    return shoot(batch.robot, batch.tasks, list(batch.terms), options, progress=batch.progress)  # type: ignore[arg-type]
 
 
-def _plan_by_collocation(
-    robot: Robot,
-    tasks: Sequence[Task],
-    terms: Sequence[StyleTerm],
-    settings: PlanSettings,
-    progress: Progress,
-) -> list[Trajectory]:
+def _plan_by_collocation(batch: _Batch) -> list[Trajectory]:
     """CasADi collocation with IPOPT, task by task (progress in trajectories)."""
     from vadcli.optim.collocation import CollocationOptions, plan_collocation
 
     options = CollocationOptions(
-        max_iter_base=settings.base_iterations, max_iter_style=settings.style_iterations
+        max_iter_base=batch.settings.base_iterations, max_iter_style=batch.settings.style_iterations
     )
-    styles: list[StyleTerm | None] = list(terms)
-    return plan_collocation(robot, list(tasks), styles, options, progress=progress)  # type: ignore[arg-type]
+    styles: list[StyleTerm | None] = list(batch.terms)
+    return plan_collocation(batch.robot, batch.tasks, styles, options, progress=batch.progress)  # type: ignore[arg-type]
 
 
-_PLANNERS: dict[str, Planner] = {"shooting": _plan_by_shooting, "collocation": _plan_by_collocation}
+_PLANNERS: dict[str, Callable[[_Batch], list[Trajectory]]] = {
+    "shooting": _plan_by_shooting,
+    "collocation": _plan_by_collocation,
+}

@@ -18,6 +18,9 @@ from vadcli.registry import load_robot
 from vadcli.seeding import check_seed
 from vadcli.session.model import ModelRecord, Session
 
+MAX_TASKS = 100
+"""The most random tasks per emotion (``-M/--tasks``): 6 emotions x 100 x 2 questions = 1,200 solves."""
+
 
 @dataclass(frozen=True)
 class EvaluateOptions:
@@ -34,8 +37,8 @@ class EvaluateOptions:
         check_seed(self.seed)
         if self.emotions not in (2, 4, 6):
             raise InvalidOptionError(f"-N/--emotions must be 2, 4 or 6, got {self.emotions}")
-        if self.tasks <= 0:
-            raise InvalidOptionError(f"-M/--tasks must be positive, got {self.tasks}")
+        if not 0 < self.tasks <= MAX_TASKS:
+            raise InvalidOptionError(f"-M/--tasks must be between 1 and {MAX_TASKS}, got {self.tasks}")
 
     def evaluation_options(self) -> EvaluationOptions:
         return EvaluationOptions(reuse=self.reuse, plan=self.plan)
@@ -60,12 +63,6 @@ def run_result(
         options.evaluation_options(),
         report,
     )
-    unsolved = sum(1 for r in result.records if not r.success)
-    if unsolved:
-        report.warn(
-            f"{unsolved} of {len(result.records)} evaluation trajectories miss the task's success "
-            "constraint; they are scored all the same and flagged in the records"
-        )
     session = (
         Session(robot=model.robot, robot_spec=robot.spec.as_dict())
         .with_model(model)

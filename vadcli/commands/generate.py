@@ -7,12 +7,15 @@ from dataclasses import asdict, dataclass, field
 
 from vadcli.console import NULL_REPORTER, Reporter
 from vadcli.errors import InvalidOptionError
-from vadcli.planning import PlanRequest, PlanSettings, failed, plan, sample_tasks
+from vadcli.planning import PlanRequest, PlanSettings, plan, sample_tasks
 from vadcli.queries import QueryTarget
 from vadcli.registry import load_robot
-from vadcli.seeding import child_seed
+from vadcli.seeding import check_seed, child_seed
 from vadcli.session.model import ModelRecord, Session
 from vadcli.types import VAD, Task
+
+MAX_TASKS = 1_000
+"""The most random tasks of one ``vad generate`` (``--tasks``), refused before planning."""
 
 
 @dataclass(frozen=True)
@@ -22,8 +25,9 @@ class GenerateOptions:
     tasks: int = 1
 
     def __post_init__(self) -> None:
-        if self.tasks <= 0:
-            raise InvalidOptionError(f"--tasks must be positive, got {self.tasks}")
+        if not 0 < self.tasks <= MAX_TASKS:
+            raise InvalidOptionError(f"--tasks must be between 1 and {MAX_TASKS:,}, got {self.tasks}")
+        check_seed(self.task_seed, "--task-seed")
 
 
 def random_tasks(robot_name: str, seed: int, count: int, name: str = "generate-task") -> list[Task]:
@@ -53,11 +57,6 @@ def run(
         report=report,
         description=f"optimising {len(pairs)} trajectories",
     )
-    missed = failed(items)
-    if missed:
-        report.warn(
-            f"{len(missed)} of {len(items)} trajectories do not meet the success constraint (flagged)"
-        )
     session = Session(robot=model.robot, robot_spec=robot.spec.as_dict())
     return session.with_trajectories(items).with_history(
         origin,

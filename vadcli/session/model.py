@@ -407,7 +407,8 @@ class _JsonRecord:
 # ------------------------------------------------------------------------------ experiment results
 @dataclass(frozen=True)
 class AnswerRecord(_JsonRecord):
-    """One evaluation trajectory, its questions and answers (``vadcli.evaluation.EvaluationRecord``)."""
+    """One evaluation trajectory: everything asked about it and every answer, for audit (the records of
+    ``vadcli.evaluation`` and of experiment results)."""
 
     index: int
     uid: str
@@ -417,14 +418,16 @@ class AnswerRecord(_JsonRecord):
     task_index: int
     task_seed: int
     success: bool
-    pair: tuple[str, str] | None
-    rating: float | None
-    quality: float | None
-    offered: tuple[str, ...]
-    choices: tuple[str, ...]
-    top1: bool | None
-    top2: bool | None
-    perceived: tuple[float, float, float] | None
+    """The trajectory meets the task's success constraint."""
+    pair: tuple[str, str] | None = None
+    rating: float | None = None
+    quality: float | None = None
+    offered: tuple[str, ...] = ()
+    choices: tuple[str, ...] = ()
+    top1: bool | None = None
+    top2: bool | None = None
+    perceived: tuple[float, float, float] | None = None
+    """The simulated human's VAD label (simulated evaluator only)."""
 
 
 @dataclass(frozen=True)
