@@ -79,6 +79,10 @@ class _RichTask:
         self._progress.update(self._task_id, completed=completed, total=total)
 
 
+LOG_WIDTH = 200
+"""Columns of human output written to a file or pipe (CI logs stay readable and greppable)."""
+
+
 class RichReporter:
     """Writes to stderr; progress bars (count, rate, ETA) only when stderr is a terminal."""
 
@@ -86,6 +90,9 @@ class RichReporter:
         from rich.console import Console
 
         self.console = Console(stderr=True, quiet=quiet, highlight=False)
+        if not self.console.is_terminal:
+            # A log or a CI job: tables one row per line, never wrapped at 80 columns.
+            self.console.width = LOG_WIDTH
         self.quiet = quiet
 
     def info(self, message: str) -> None:
