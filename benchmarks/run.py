@@ -174,7 +174,9 @@ def main() -> None:
         default=0,
         help="VacuumBot: batches checked in pymunk (more than --repeats)",
     )
-    parser.add_argument("--only", choices=("cli", "vacuumbot", "cassie", "language"), default=None)
+    parser.add_argument(
+        "--only", choices=("cli", "labeller", "vacuumbot", "cassie", "language"), default=None
+    )
     args = parser.parse_args()
     torch.set_num_threads(1)
     console = Console(width=150)
@@ -183,6 +185,8 @@ def main() -> None:
     )
     if args.only in (None, "cli"):
         bench_optional(console, "benchmarks.bench_cli", args.repeats)
+    if args.only in (None, "labeller"):
+        bench_optional(console, "benchmarks.bench_labeller", args.repeats)
     if args.only in (None, "vacuumbot"):
         bench_vacuumbot(args.repeats, console, args.pymunk_batches)
     if args.only in (None, "cassie"):

@@ -13,6 +13,7 @@ import io
 import math
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -110,7 +111,10 @@ def _header_kind(line: str) -> str | None:
         if tab_fields == header:
             return kind
     delimiter = "\t" if "\t" in line else ","
-    names = [field.strip().lower() for field in next(csv.reader([line], delimiter=delimiter))]
+    try:
+        names = [field.strip().lower() for field in next(csv.reader([line], delimiter=delimiter))]
+    except csv.Error:
+        return None  # not a header a lexicon has (e.g. a field over csv's limit); the caller says so
     if len(names) >= 4 and all(name in allowed for name, allowed in zip(names, _CSV_NAMES, strict=False)):
         return "csv"
     return None
@@ -168,6 +172,10 @@ class _Table:
         word = normalise_word(word)
         if not word:
             raise _fail(self.path, line, "the word is empty")
+        if len(word) > MAX_WORD_CHARS:
+            raise _fail(self.path, line, f"the word is longer than {MAX_WORD_CHARS} characters")
+        if not all(ch.isprintable() for ch in word):
+            raise _fail(self.path, line, f"the word {word[:40]!r} holds control characters")
         values = _numbers(self.path, line, fields)
         earlier = self._seen.get(word)
         if earlier is not None:
@@ -210,9 +218,36 @@ def _check_scale(scale: Iterable[float]) -> tuple[float, float]:
     return low, high
 
 
+MAX_FIELD_CHARS = 10_000
+"""Characters in one field of a lexicon CSV (csv's own limit, 131,072, would end in a traceback)."""
+MAX_WORD_CHARS = 200
+"""Characters in one lexicon word or phrase."""
+
+
+def _csv_rows(path: Path, reader: Any, offset: int) -> Iterator[tuple[int, list[str]]]:
+    """(line, fields) of ``reader`` (line numbers ``offset`` on), refusing fields longer than
+    ``MAX_FIELD_CHARS`` and malformed CSV with the file and line instead of a ``csv.Error``."""
+    while True:
+        try:
+            row = next(reader)
+        except StopIteration:
+            return
+        except csv.Error as error:
+            problem = (
+                f"a field is longer than {MAX_FIELD_CHARS:,} characters"
+                if "field larger than field limit" in str(error)
+                else f"not valid CSV ({error})"
+            )
+            raise _fail(path, offset + reader.line_num, problem) from None
+        line = offset + reader.line_num
+        if any(len(field) > MAX_FIELD_CHARS for field in row):
+            raise _fail(path, line, f"a field is longer than {MAX_FIELD_CHARS:,} characters")
+        yield line, row
+
+
 def _parse_warriner(path: Path, lines: list[str], text: str) -> _Table:
     number, header_line = _first_line(lines)
-    header = next(csv.reader([header_line])) if header_line else []
+    header = next(_csv_rows(path, csv.reader([header_line]), number - 1))[1] if header_line else []
     missing = [column for column in WARRINER_COLUMNS if column not in header]
     if missing:
         raise _fail(path, number or None, f"not the Warriner CSV: no column {', '.join(missing)}")
@@ -221,8 +256,7 @@ def _parse_warriner(path: Path, lines: list[str], text: str) -> _Table:
     table = _Table(path)
     rows: Iterator[tuple[int, list[str]]]
     if '"' in text:  # quoted fields: let csv handle them
-        reader = csv.reader(io.StringIO("\n".join(lines[number:])))
-        rows = ((number + reader.line_num, row) for row in reader)
+        rows = _csv_rows(path, csv.reader(io.StringIO("\n".join(lines[number:]))), number)
     else:  # the shipped file: plain split is several times faster
         rows = ((i, line.split(",", needed)) for i, line in enumerate(lines[number:], start=number + 1))
     for line, row in rows:
@@ -339,8 +373,7 @@ def _parse_csv(path: Path, lines: list[str]) -> _Table:
     delimiter = "\t" if "\t" in first else ","
     table = _Table(path)
     reader = csv.reader(io.StringIO("\n".join(lines[number:])), delimiter=delimiter)
-    for row in reader:
-        line = number + reader.line_num
+    for line, row in _csv_rows(path, reader, number):
         if not row or not "".join(row).strip():
             continue
         if len(row) < 4:

@@ -14,6 +14,7 @@ torch and transformers are imported inside functions only.
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 import platform
@@ -78,8 +79,15 @@ class EmoBank:
         return train.mean(axis=0), train.std(axis=0)
 
 
+EMOBANK_MAX_FIELD = 10_000
+"""Characters in one EmoBank field (its sentences are short; csv's own limit would be a traceback)."""
+
+
 def read_emobank(path: Path) -> EmoBank:
-    """Read ``emobank.csv`` (``id,split,V,A,D,text``). Every field is kept as text (the sentence "None")."""
+    """Read ``emobank.csv`` (``id,split,V,A,D,text``). Every field is kept as text (the sentence "None").
+
+    UTF-8 only; ratings must be finite numbers on EmoBank's 1..5 scale; a field of more than
+    ``EMOBANK_MAX_FIELD`` characters or malformed CSV is refused with its line."""
     path = Path(path)
     if not path.is_file():
         raise PreconditionError(f"EmoBank CSV not found: {path}")
@@ -87,22 +95,54 @@ def read_emobank(path: Path) -> EmoBank:
     splits: list[str] = []
     texts: list[str] = []
     values: list[tuple[float, float, float]] = []
-    with path.open(newline="", encoding="utf-8") as handle:
-        reader = csv.DictReader(handle)
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as error:
+        raise InvalidInputError(f"{path}: not UTF-8 text (byte {error.start}); save it as UTF-8") from None
+    except OSError as error:
+        raise InvalidInputError(f"{path}: cannot read it ({error.strerror or error})") from None
+    lines = io.StringIO(text, newline="").readlines()
+    consumed = iter(enumerate(lines, start=1))
+    at = [0]
+
+    def counted() -> Iterator[str]:
+        for number, line in consumed:
+            at[0] = number  # the line csv stops on if it raises (its line_num may lag)
+            yield line
+
+    reader = csv.DictReader(counted())
+    try:
         missing = {"id", "split", "V", "A", "D", "text"} - set(reader.fieldnames or [])
         if missing:
             raise InvalidInputError(f"{path} is not EmoBank: missing columns {sorted(missing)}")
-        for line, row in enumerate(reader, start=2):
+        for row in reader:
+            line = reader.line_num
+            if any(len(value) > EMOBANK_MAX_FIELD for value in row.values() if isinstance(value, str)):
+                raise InvalidInputError(
+                    f"{path}:{line}: a field is longer than {EMOBANK_MAX_FIELD:,} characters"
+                )
             try:
                 triple = (float(row["V"]), float(row["A"]), float(row["D"]))
             except (TypeError, ValueError):
                 raise InvalidInputError(f"{path}:{line}: V, A, D must be numbers") from None
+            if not all(math.isfinite(value) and 1.0 <= value <= 5.0 for value in triple):
+                raise InvalidInputError(
+                    f"{path}:{line}: V, A, D must be finite ratings in 1..5, "
+                    f"got {', '.join(map(str, triple))}"
+                )
             if row["split"] not in SPLITS:
-                raise InvalidInputError(f"{path}:{line}: unknown split {row['split']!r}")
+                raise InvalidInputError(f"{path}:{line}: unknown split {row['split'][:40]!r}")
             ids.append(row["id"])
             splits.append(row["split"])
             texts.append(row["text"])
             values.append(triple)
+    except csv.Error as error:
+        problem = (
+            f"a field is longer than {EMOBANK_MAX_FIELD:,} characters"
+            if "field larger than field limit" in str(error)
+            else f"not valid CSV ({error})"
+        )
+        raise InvalidInputError(f"{path}:{at[0]}: {problem}") from None
     data = EmoBank(ids, splits, texts, np.array(values, dtype=np.float64).reshape(-1, 3), file_sha256(path))
     for split in SPLITS:
         if len(data.indices(split)) == 0:

@@ -117,10 +117,13 @@ def evaluate(
 
 def _evaluation_table(result: EvaluationResult, title: str) -> Any:
     from rich.table import Table
+    from rich.text import Text
+
+    from vadcli.console import printable
 
     summary = result.summary
     chance = summary["chance"]
-    table = Table(title=title, title_justify="left")
+    table = Table(title=Text(printable(title)), title_justify="left")
     table.add_column("emotion")
     for column in ("Quality", "Top-1", "Top-2", "Likert n", "choice n"):
         table.add_column(column, justify="right")
@@ -390,10 +393,12 @@ def _redraw(results_path: str, figure_path: Path, report: Any, as_json: bool) ->
 
 def _final_table(rows: list[dict[str, Any]], title: str) -> Any:
     from rich.table import Table
+    from rich.text import Text
 
+    from vadcli.console import printable
     from vadcli.experiment_plot import METHOD_LABELS
 
-    table = Table(title=title, title_justify="left")
+    table = Table(title=Text(printable(title)), title_justify="left")
     for column in ("N", "method", "Quality", "Top-1", "Top-2", "reached"):
         table.add_column(column, justify="left" if column == "method" else "right")
     ordered = sorted(rows, key=lambda r: (r["emotions"], list(METHOD_LABELS).index(r["method"])))

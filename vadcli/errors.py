@@ -39,6 +39,10 @@ class OutputError(VadError):
     exit_code = 4
 
 
+class OutputBusyError(OutputError):
+    """Another process holds the output's lock (another labeller, ``vad train``, ...)."""
+
+
 class PreconditionError(VadError):
     """The inputs are valid but do not hold what the command needs (no labels, no model ...)."""
 

@@ -9,9 +9,10 @@ import numpy as np
 from vadcli.errors import InvalidOptionError
 
 
-def check_seed(seed: int) -> int:
-    if seed < 0 or seed >= 2**63:
-        raise InvalidOptionError(f"--seed must be an integer in [0, 2^63), got {seed}")
+def check_seed(seed: int, option: str = "--seed") -> int:
+    """``seed`` if it is a whole number in [0, 2^63); an InvalidOptionError naming ``option``."""
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0 or seed >= 2**63:
+        raise InvalidOptionError(f"{option} must be an integer in [0, 2^63), got {seed}")
     return seed
 
 

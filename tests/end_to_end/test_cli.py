@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import h5py
@@ -28,15 +27,13 @@ def test_version_names_the_tool_and_the_session_format() -> None:
     assert result.stdout.decode().strip() == expected
 
 
-def test_help_is_instant_and_lists_the_commands() -> None:
-    start = time.perf_counter()
+def test_help_lists_the_commands_and_imports_nothing_heavy() -> None:
+    """Instant help, by values: nothing heavy is imported (its time is in `make bench`, bench_cli)."""
     result = vad("--help")
-    elapsed = time.perf_counter() - start
     out = result.stdout.decode()
     assert result.returncode == 0
     for command in ("query", "label", "train", "generate", "info", "demo", "lexicon"):
         assert command in out
-    assert elapsed < 5.0
     # The CLI module imports nothing heavy.
     probe = subprocess.run(
         [

@@ -322,7 +322,7 @@ def test_bad_input_raises_the_projects_errors(example: tuple[dict[str, Any], Pat
     q1, l1, m1 = ns["q1"], ns["l1"], ns["m1"]
     with pytest.raises(UnknownRobotError, match="known robots"):
         vad.query(robot="nope", quiet=True)
-    with pytest.raises(InvalidOptionError, match="--batch must be positive"):
+    with pytest.raises(InvalidOptionError, match="--batch must be between 1 and"):
         vad.query(batch=0, quiet=True)
     with pytest.raises(InvalidOptionError, match="not both"):
         vad.query(plan=PlanSettings(), alpha=10.0, quiet=True)

@@ -296,29 +296,82 @@ def test_app_words_box_keeps_letters_and_unknown_words_are_errors(queries: Path,
     assert not (tmp_path / "o.h5").exists()
 
 
-def test_app_redraw_rate_and_next_query_latency(queries: Path, tmp_path: Path) -> None:
+class RecordingPreparer(AnimationPreparer):
+    """An AnimationPreparer that remembers, for each animation the app shows, whether its build had
+    been requested (in the background) before the app asked for it, and whether it was finished."""
+
+    def __init__(self, robot: str, *, fps: float) -> None:
+        super().__init__(robot, fps=fps)
+        self.requested: list[str] = []
+        self.shown: list[tuple[str, bool, bool]] = []
+        """(uid, requested before it was shown, built before it was shown)"""
+
+    def request(self, key: str, trajectory: Trajectory, columns: int, rows: int):  # type: ignore[no-untyped-def]
+        self.requested.append(key)
+        return super().request(key, trajectory, columns, rows)
+
+    def get(self, key: str, trajectory: Trajectory, columns: int, rows: int):  # type: ignore[no-untyped-def]
+        self.shown.append((key, key in self.requested, self.ready(key, columns, rows)))
+        return super().get(key, trajectory, columns, rows)
+
+
+def test_app_plays_the_motion_and_prepares_the_next_query_before_it_is_asked_for(
+    queries: Path, tmp_path: Path
+) -> None:
+    """Values, not timings (the redraw rate and the next-query latency are in `make bench`:
+    benchmarks/bench_labeller.py): the view keeps redrawing while a motion plays, and each next query's
+    animation is built in the background while the person still looks at the current one."""
     pytest.importorskip("textual")
+    from vadcli.labeller.app import LabellerApp
+
     store = LabelStore.open(queries, tmp_path / "o.h5", labeller="ann")
     store.save_in_background()
     queue = LabelQueue(store)
-    measured: dict[str, float] = {}
+    preparer = RecordingPreparer("vacuumbot", fps=30.0)
+    app = LabellerApp(
+        queue,
+        robot="vacuumbot",
+        text_to_vad=fake_text_to_vad,
+        input_name="queries.h5",
+        preparer=preparer,
+    )
+    playing: list[int] = []
+    upcoming_uids: list[str] = []
 
-    async def script(app, pilot) -> None:  # type: ignore[no-untyped-def]
-        await pilot.pause(0.2)
-        start, before = time.perf_counter(), app.view.redraws
-        await pilot.pause(0.8)
-        measured["fps"] = (app.view.redraws - before) / (time.perf_counter() - start)
-        for _ in range(3):
-            await pilot.pause(0.25)  # the person looks at the motion; the next one is prepared meanwhile
-            await pilot.press("enter")
-        await pilot.pause(0.1)
-        await pilot.press("q")
+    async def wait_for(pilot, predicate) -> bool:  # type: ignore[no-untyped-def]
+        for _ in range(400):  # a bound on waiting, not an assertion on time
+            if predicate():
+                return True
+            await pilot.pause(0.05)
+        return predicate()
 
-    app = run_app(queue, script, fps=30.0)
+    async def main() -> None:
+        async with app.run_test(size=(90, 28)) as pilot:
+            await pilot.pause(0.05)
+            before = app.view.redraws
+            assert await wait_for(pilot, lambda: app.view.redraws >= before + 3)
+            playing.append(app.view.redraws - before)
+            for _ in range(3):
+                upcoming = queue.upcoming
+                assert upcoming is not None
+                upcoming_uids.append(upcoming.uid)
+                columns, rows = app._cells()
+                # The next motion is built while this one is on screen, without the person asking.
+                assert await wait_for(
+                    pilot, lambda u=upcoming, c=columns, r=rows: preparer.ready(u.uid, c, r)
+                )
+                await pilot.press("enter")
+                await pilot.pause(0.05)
+                assert app.shown_uid == upcoming.uid
+            await pilot.press("q")
+
+    asyncio.run(main())
     store.close()
-    # Loose bounds so a loaded CI machine passes; docs/labelling.md reports the measured numbers.
-    assert measured["fps"] >= 15.0, measured
-    assert len(app.transitions_ms) == 4 and max(app.transitions_ms[1:]) < 200.0, app.transitions_ms
+    assert playing and playing[0] >= 3
+    assert len(app.transitions_ms) == 4
+    shown_next = [entry for entry in preparer.shown if entry[0] in upcoming_uids]
+    assert [uid for uid, _, _ in shown_next][:3] == upcoming_uids
+    assert all(requested and built for _, requested, built in shown_next), preparer.shown
 
 
 # ------------------------------------------------------------------------------------ SIGKILL

@@ -155,7 +155,7 @@ def test_failed_write_leaves_the_old_file_and_no_temp_files(tmp_path: Path, monk
         raise OSError(28, "No space left on device")
 
     monkeypatch.setattr(os, "replace", full_disk)
-    with pytest.raises(OutputError, match="disk full"):
+    with pytest.raises(OutputError, match="No space left on device"):
         write_session(small_session(4), path)
     assert path.read_bytes() == before
     assert [p.name for p in tmp_path.iterdir()] == ["s.h5"]
@@ -197,6 +197,11 @@ def test_merge_combines_files_and_rejects_mixed_robots() -> None:
 def test_layout_doc_is_generated_from_the_schema() -> None:
     doc = (REPOSITORY / "docs" / "session-format.md").read_text(encoding="utf-8")
     assert S.layout_markdown() in doc
+
+
+def test_limits_doc_is_generated_from_the_schema() -> None:
+    doc = (REPOSITORY / "docs" / "session-format.md").read_text(encoding="utf-8")
+    assert S.limits_markdown() in doc
 
 
 def test_a_nul_in_label_text_is_refused_before_anything_is_written() -> None:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -184,17 +183,13 @@ def test_other_time_steps(task: Task) -> None:
     assert coarse.max_deviation_px < 2.0
 
 
-def test_a_40_step_plan_executes_fast() -> None:
+def test_a_40_step_plan_executes_faithfully() -> None:
+    """Its speed is timed in `make bench` (benchmarks/bench_labeller.py), not here."""
     task = ROBOT.make_task(start_x=0, dust_x=1150)
     controls = np.zeros((40, 3))
     controls[:20, 0] = 0.3
     controls[20:, 0] = -0.3
-    forty = plan(task, controls)
-    execute(forty)  # warm up
-    start = time.perf_counter()
-    report = execute(forty)
-    elapsed = time.perf_counter() - start
-    assert elapsed < 0.2
+    report = execute(plan(task, controls))
     assert report.max_deviation_px < 1.0
 
 

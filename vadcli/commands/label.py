@@ -5,17 +5,23 @@ VAD`` for each trajectory that needs a label (the simulated human is ``run_simul
 ``perceive``; a script or notebook passes its own function). Labels typed elsewhere come from a CSV
 (``--from-csv``: columns ``trajectory`` (uid or index) and ``valence,arousal,dominance``, or ``text``);
 the person at a terminal answers through ``vadcli.labeller``, which saves every answer at once.
+
+A CSV is imported whole or not at all, under ``CSV_RULES`` (printed by ``vad label --help`` and in
+docs/labelling.md): every row labels a different trajectory (a second row for one trajectory is refused,
+naming both lines: two answers for one motion are a mistake in the sheet, and keeping either would
+hide it), indices are ASCII digits, and rows, fields and the file are capped. Each imported row
+becomes exactly one stored label, and ``vad train`` uses each one.
 """
 
 from __future__ import annotations
 
 import csv
 import io
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from vadcli.console import NULL_REPORTER, Reporter
+from vadcli.console import NULL_REPORTER, Reporter, printable
 from vadcli.errors import InvalidInputError, PreconditionError
 from vadcli.registry import load_robot
 from vadcli.session.model import Label, Session, now_iso
@@ -33,6 +39,43 @@ class LabelOptions:
     labeller: str = "simulated-human"
     relabel: bool = False
     """Label every trajectory again, not only the unlabelled ones."""
+
+    def __post_init__(self) -> None:
+        check_labeller(self.labeller, "--labeller")
+
+
+MAX_CSV_BYTES = 64 * 1024 * 1024
+"""A label CSV larger than this is refused before it is read."""
+MAX_CSV_ROWS = 100_000
+"""Label rows in one CSV (more rows than any session has trajectories to label)."""
+MAX_CSV_FIELD = 10_000
+"""Characters in one CSV field (a text label is a sentence or a paragraph, not a book)."""
+MAX_LABELLER = 100
+"""Characters in a labeller's name."""
+CSV_RULES = (
+    "CSV rules: columns 'trajectory' (a uid, or a 0-based index in ASCII digits) and "
+    "valence,arousal,dominance (ASCII numbers in [-1, 1]) or text, optionally labeller; one row per "
+    f"trajectory (a trajectory named twice is refused, naming both lines); at most {MAX_CSV_ROWS:,} rows, "
+    f"{MAX_CSV_FIELD:,} characters a field and {MAX_CSV_BYTES // 2**20} MiB; UTF-8 text. A trajectory "
+    "labelled before needs --relabel (its new label is added to the old). The whole file is imported or "
+    "nothing: each row is one stored label, and `vad train` uses each."
+)
+
+
+def check_labeller(name: str, where: str) -> str:
+    """``name`` if it can be a labeller's name: UTF-8 text (not the shell's undecodable bytes), no
+    control characters, at most ``MAX_LABELLER`` characters; an InvalidInputError naming ``where``."""
+    try:
+        name.encode("utf-8")
+    except UnicodeEncodeError:
+        raise InvalidInputError(f"{where}: the labeller name is not UTF-8 text (undecodable bytes)") from None
+    if not all(ch.isprintable() for ch in name):
+        raise InvalidInputError(
+            f"{where}: the labeller name '{printable(name, 40)}' holds control characters"
+        )
+    if len(name) > MAX_LABELLER:
+        raise InvalidInputError(f"{where}: the labeller name is longer than {MAX_LABELLER} characters")
+    return name
 
 
 def run_answers(
@@ -79,58 +122,77 @@ def run_simulated(session: Session, options: LabelOptions, *, report: Reporter =
 
 
 def read_label_csv(
-    text: str, session: Session, *, source_name: str, labeller: str, text_to_vad: TextToVad | None = None
+    text: str,
+    session: Session,
+    *,
+    source_name: str,
+    labeller: str,
+    text_to_vad: TextToVad | None = None,
+    relabel: bool = False,
 ) -> list[Label]:
-    """Labels from CSV text. Each row names a trajectory by uid or 0-based index in the session."""
-    reader = csv.DictReader(io.StringIO(text))
-    fields = {f.strip().lower() for f in reader.fieldnames or []}
-    if "trajectory" not in fields:
+    """Labels from CSV text under ``CSV_RULES``: each row names a trajectory by uid or 0-based index
+    in the session, and no trajectory twice. Every error names the line."""
+    lines = _CountedLines(text)
+    reader = csv.reader(lines)
+    try:
+        header = [f.strip().lower() for f in next(reader, [])]
+        rows = [(reader.line_num, fields) for fields in _capped(reader, source_name)]
+    except csv.Error as error:
+        raise InvalidInputError(f"{source_name}: line {lines.count}: {_csv_problem(error)}") from None
+    if "trajectory" not in header:
         raise InvalidInputError(f"{source_name}: line 1: needs a 'trajectory' column (uid or index)")
-    numeric = {"valence", "arousal", "dominance"} <= fields
-    if not numeric and "text" not in fields:
+    repeated = sorted({f for f in header if f and header.count(f) > 1})
+    if repeated:
+        raise InvalidInputError(
+            f"{source_name}: line 1: column '{printable(repeated[0], 40)}' is given twice"
+        )
+    numeric = {"valence", "arousal", "dominance"} <= set(header)
+    if not numeric and "text" not in header:
         raise InvalidInputError(
             f"{source_name}: line 1: needs valence,arousal,dominance columns or a text column"
         )
     uids = [t.uid for t in session.trajectories]
+    known = set(uids)
+    labelled = {label.trajectory for label in session.labels}
+    first_line: dict[str, int] = {}
+    time = now_iso()
     labels = []
-    for line, row in enumerate(reader, start=2):
-        row = {k.strip().lower(): (v or "").strip() for k, v in row.items() if k is not None}
-        ref = row.get("trajectory", "")
-        if ref in uids:
-            uid = ref
-        elif ref.isdigit() and int(ref) < len(uids):
-            uid = uids[int(ref)]
-        else:
-            raise InvalidInputError(f"{source_name}: line {line}: no trajectory {ref!r} in the session")
+    for line, fields in rows:
+        where = f"{source_name}: line {line}"
+        if len(fields) > len(header):
+            raise InvalidInputError(f"{where}: {len(fields)} fields, the header names {len(header)}")
+        row = dict(zip(header, (field.strip() for field in fields), strict=False))
+        uid = _trajectory(row.get("trajectory", ""), uids, known, where)
+        if uid in first_line:
+            raise InvalidInputError(
+                f"{where}: trajectory {uid} is labelled again (first on line {first_line[uid]}); "
+                "give each trajectory one row"
+            )
+        first_line[uid] = line
+        if uid in labelled and not relabel:
+            raise InvalidInputError(f"{where}: trajectory {uid} is already labelled (use --relabel)")
         given_text = row.get("text", "")
         backend = ""
         if numeric and row.get("valence", "") != "":
-            try:
-                vad = VAD(float(row["valence"]), float(row["arousal"]), float(row["dominance"]))
-            except ValueError:
-                raise InvalidInputError(
-                    f"{source_name}: line {line}: valence/arousal/dominance must be numbers"
-                ) from None
-            except InvalidInputError as error:
-                raise InvalidInputError(f"{source_name}: line {line}: {error}") from None
+            vad = _numbers(row, where)
             source = "csv"
         elif given_text:
             if text_to_vad is None:
-                raise InvalidInputError(f"{source_name}: line {line}: text labels need the language backend")
+                raise InvalidInputError(f"{where}: text labels need the language backend")
             try:
                 vad, backend = text_to_vad(given_text)
             except InvalidInputError as error:
-                raise InvalidInputError(f"{source_name}: line {line}: {error}") from None
+                raise InvalidInputError(f"{where}: {error}") from None
             source = "language"
         else:
-            raise InvalidInputError(f"{source_name}: line {line}: no VAD numbers and no text")
+            raise InvalidInputError(f"{where}: no VAD numbers and no text")
         labels.append(
             Label(
                 trajectory=uid,
                 vad=vad,
                 source=source,
-                labeller=row.get("labeller", "") or labeller,
-                time=now_iso(),
+                labeller=check_labeller(row.get("labeller", ""), f"{where}: labeller") or labeller,
+                time=time,
                 text=given_text,
                 text_backend=backend,
             )
@@ -138,6 +200,95 @@ def read_label_csv(
     if not labels:
         raise InvalidInputError(f"{source_name}: no label rows")
     return labels
+
+
+class _CountedLines:
+    """The lines of ``text`` for ``csv.reader``, counting them: after a ``csv.Error``, ``count`` is the
+    line it stopped on (``reader.line_num`` is not always advanced then)."""
+
+    def __init__(self, text: str) -> None:
+        self._lines = io.StringIO(text, newline="")
+        self.count = 0
+
+    def __iter__(self) -> Iterator[str]:
+        return self
+
+    def __next__(self) -> str:
+        line = self._lines.readline()
+        if not line:
+            raise StopIteration
+        self.count += 1
+        return line
+
+
+def _capped(reader: Iterator[list[str]], source_name: str) -> Iterator[list[str]]:
+    """The non-empty rows of ``reader``, refusing more than ``MAX_CSV_ROWS`` and over-long fields."""
+    count = 0
+    for fields in reader:
+        if not any(field.strip() for field in fields):
+            continue
+        count += 1
+        line = getattr(reader, "line_num", count + 1)
+        if count > MAX_CSV_ROWS:
+            raise InvalidInputError(f"{source_name}: line {line}: more than {MAX_CSV_ROWS:,} label rows")
+        if any(len(field) > MAX_CSV_FIELD for field in fields):
+            raise InvalidInputError(
+                f"{source_name}: line {line}: a field is longer than {MAX_CSV_FIELD:,} characters"
+            )
+        yield fields
+
+
+def _csv_problem(error: csv.Error) -> str:
+    if "field larger than field limit" in str(error):
+        return f"a field is longer than {MAX_CSV_FIELD:,} characters"
+    return f"not valid CSV ({error})"
+
+
+def _trajectory(ref: str, uids: Sequence[str], known: set[str], where: str) -> str:
+    """The uid that ``ref`` names: a uid of the session, or an index written in ASCII digits (``'²'``
+    and other Unicode digits are not indices)."""
+    if ref in known:
+        return ref
+    if ref.isascii() and ref.isdigit() and len(ref) <= 18 and int(ref) < len(uids):
+        return uids[int(ref)]
+    if ref.isascii() and ref.isdigit():
+        raise InvalidInputError(
+            f"{where}: trajectory index {printable(ref, 40)} is out of range: the session holds "
+            f"{len(uids)} trajectories (0 to {len(uids) - 1})"
+        )
+    raise InvalidInputError(f"{where}: no trajectory '{printable(ref, 80)}' in the session")
+
+
+def _numbers(row: dict[str, str], where: str) -> VAD:
+    values = [row.get(axis, "") for axis in ("valence", "arousal", "dominance")]
+    try:
+        if not all(value.isascii() for value in values):
+            raise ValueError
+        return VAD(*(float(value) for value in values))
+    except ValueError:
+        raise InvalidInputError(f"{where}: valence/arousal/dominance must be numbers") from None
+    except InvalidInputError as error:
+        raise InvalidInputError(f"{where}: {error}") from None
+
+
+def read_csv_file(csv_path: Path) -> str:
+    """The text of a label CSV (UTF-8, a BOM allowed); a directory, a missing, unreadable, too large
+    or undecodable file is one InvalidInputError."""
+    try:
+        size = csv_path.stat().st_size
+        if csv_path.is_dir():
+            raise InvalidInputError(f"{csv_path}: is a directory, not a CSV file")
+        if size > MAX_CSV_BYTES:
+            raise InvalidInputError(
+                f"{csv_path}: {size:,} bytes; a label CSV may hold at most {MAX_CSV_BYTES // 2**20} MiB"
+            )
+        return csv_path.read_bytes().decode("utf-8-sig")
+    except FileNotFoundError:
+        raise InvalidInputError(f"{csv_path}: no such file") from None
+    except UnicodeDecodeError as error:
+        raise InvalidInputError(f"{csv_path}: not UTF-8 text (byte {error.start})") from None
+    except OSError as error:
+        raise InvalidInputError(f"{csv_path}: cannot read it ({error.strerror or error})") from None
 
 
 def run_csv(
@@ -148,16 +299,18 @@ def run_csv(
     text_to_vad: TextToVad | None = None,
     report: Reporter = NULL_REPORTER,
 ) -> Session:
-    try:
-        text = csv_path.read_bytes().decode("utf-8-sig")
-    except FileNotFoundError:
-        raise InvalidInputError(f"{csv_path}: no such file") from None
-    except UnicodeDecodeError as error:
-        raise InvalidInputError(f"{csv_path}: not UTF-8 text (byte {error.start})") from None
+    """The session with one label per row of ``csv_path`` (``CSV_RULES``)."""
     labels = read_label_csv(
-        text, session, source_name=str(csv_path), labeller=options.labeller, text_to_vad=text_to_vad
+        read_csv_file(csv_path),
+        session,
+        source_name=str(csv_path),
+        labeller=options.labeller,
+        text_to_vad=text_to_vad,
+        relabel=options.relabel,
     )
-    report.info(f"imported {len(labels)} labels from {csv_path}")
+    from rich.markup import escape
+
+    report.info(f"imported {len(labels)} labels from {escape(printable(csv_path))}")
     return (
         session.renewed()
         .with_labels(labels)

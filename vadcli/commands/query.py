@@ -9,12 +9,16 @@ import numpy as np
 
 from vadcli.console import NULL_REPORTER, Reporter
 from vadcli.errors import InvalidInputError, InvalidOptionError
-from vadcli.planning import PlanRequest, PlanSettings, failed, plan, sample_tasks
+from vadcli.planning import PlanRequest, PlanSettings, plan, sample_tasks
 from vadcli.queries import STRATEGIES, QueryTarget, select_targets
 from vadcli.registry import check_robot_name, load_robot
 from vadcli.seeding import child_seed, stream
 from vadcli.session.model import ModelRecord, Session
 from vadcli.types import Task
+
+MAX_BATCH = 1_000
+"""The most queries in one batch (``--batch``): a person labels a few dozen; refused before planning."""
+MAX_ROUND = 1_000_000
 
 
 @dataclass(frozen=True)
@@ -34,8 +38,10 @@ class QueryOptions:
 
     def __post_init__(self) -> None:
         check_robot_name(self.robot)
-        if self.batch <= 0:
-            raise InvalidOptionError(f"--batch must be positive, got {self.batch}")
+        if not 0 < self.batch <= MAX_BATCH:
+            raise InvalidOptionError(f"--batch must be between 1 and {MAX_BATCH:,}, got {self.batch}")
+        if self.round is not None and not 0 <= self.round <= MAX_ROUND:
+            raise InvalidOptionError(f"--round must be between 0 and {MAX_ROUND:,}, got {self.round}")
         if self.strategy not in STRATEGIES:
             raise InvalidOptionError(
                 f"--strategy must be one of {', '.join(STRATEGIES)}, got {self.strategy!r}"
@@ -111,8 +117,5 @@ def run(
         report=report,
         description=f"round {round_index + 1}: optimising {options.batch} queries",
     )
-    missed = failed(items)
-    if missed:
-        report.warn(f"{len(missed)} of {len(items)} queries do not meet the success constraint: {missed}")
     session = Session(robot=robot.spec.name, robot_spec=robot.spec.as_dict())
     return session.with_trajectories(items).with_history("query", options=asdict(options), seed=seed)

@@ -18,6 +18,7 @@ from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
 from textual.widgets import Input, Static
 
+from vadcli.console import printable
 from vadcli.errors import VadError
 from vadcli.labeller.language import TextToVad
 from vadcli.labeller.motion_app import FRAME_CSS, MotionApp
@@ -233,8 +234,8 @@ class LabellerApp(MotionApp):
         title = Text()
         title.append("vad label", style="bold")
         if self.input_name:
-            title.append(f"  {self.input_name} → {queue.store.output_path.name}")
-        title.append(f"  ·  {queue.store.labeller}  ·  ")
+            title.append(f"  {printable(self.input_name)} → {printable(queue.store.output_path.name)}")
+        title.append(f"  ·  {printable(queue.store.labeller)}  ·  ")
         title.append(position, style="bold")
         title.append(f"  ·  {queue.labelled} labelled")
         if queue.skipped:
@@ -242,7 +243,7 @@ class LabellerApp(MotionApp):
         title.append(f"  ·  {elapsed}  ·  ")
         store = queue.store
         if store.save_error is not None:
-            title.append(f"NOT SAVED: {store.save_error}", style="bold red")
+            title.append(f"NOT SAVED: {printable(store.save_error)}", style="bold red")
         elif store.saving:
             title.append("saving…", style="yellow")
         else:

@@ -81,6 +81,7 @@ def label_interactive(
     lexicon: str | None = None,
     fps: float = DEFAULT_FPS,
     argv: Sequence[str] = (),
+    add_labeller: bool = False,
 ) -> int:
     """Label the input's unlabelled queries by hand, saving ``output_path`` after every answer.
 
@@ -88,7 +89,9 @@ def label_interactive(
     that are not terminals) prompts line by line on ``stdin``/``stdout``; ``motion`` (``gif``, ``strip``,
     ``none``) is how plain mode shows each motion, written into ``motion_dir`` (default: a temporary
     folder); ``fps`` is how many frames per second of motion the app draws (lower it over a slow
-    connection). Returns the number of labels this run added to the output (less the ones it undid).
+    connection). The output is locked for the run: a second labeller on it is refused, and so is
+    resuming another labeller's output unless ``add_labeller``. Returns the number of labels this run
+    added to the output (less the ones it undid).
     """
     if str(input_path) == "-":
         raise InvalidOptionError(
@@ -105,29 +108,34 @@ def label_interactive(
         relabel=relabel,
         mode="plain" if use_plain else "app",
         argv=argv,
+        add_labeller=add_labeller,
     )
-    before = len(store.own)
-    queue = LabelQueue(store)
-    mapper = text_to_vad or default_text_to_vad(lexicon)
-    if use_plain:
-        from vadcli.labeller.plain import run_plain
+    try:
+        before = len(store.own)
+        queue = LabelQueue(store)
+        mapper = text_to_vad or default_text_to_vad(lexicon)
+        if use_plain:
+            from vadcli.labeller.plain import run_plain
 
-        run_plain(queue, text_to_vad=mapper, stdin=stdin, stdout=stdout, motion=motion, motion_dir=motion_dir)
-    else:
-        from vadcli.labeller.app import LabellerApp
+            run_plain(
+                queue, text_to_vad=mapper, stdin=stdin, stdout=stdout, motion=motion, motion_dir=motion_dir
+            )
+        else:
+            from vadcli.labeller.app import LabellerApp
 
-        store.save_in_background()
-        app = LabellerApp(
-            queue,
-            robot=store.base.robot,
-            text_to_vad=mapper,
-            input_name=Path(input_path).name,
-            preparer=AnimationPreparer(store.base.robot, fps=fps),
-        )
-        restore = _flush_on_signals(store, app)
-        try:
-            app.run()
-        finally:
-            restore()
-            store.close()
+            store.save_in_background()
+            app = LabellerApp(
+                queue,
+                robot=store.base.robot,
+                text_to_vad=mapper,
+                input_name=Path(input_path).name,
+                preparer=AnimationPreparer(store.base.robot, fps=fps),
+            )
+            restore = _flush_on_signals(store, app)
+            try:
+                app.run()
+            finally:
+                restore()
+    finally:
+        store.close()
     return len(store.own) - before

@@ -20,6 +20,7 @@ from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
 from textual.widgets import Static
 
+from vadcli.console import printable
 from vadcli.errors import InvalidInputError
 from vadcli.labeller.motion_app import FRAME_CSS, MotionApp
 from vadcli.labeller.questions import LIKERT_POINTS, Answer, AnswerLog, Question, choice_answer, likert_answer
@@ -220,7 +221,7 @@ class EvaluationApp(MotionApp):
         question = self.current
         title = Text()
         title.append("vad evaluate", style="bold")
-        title.append(f"  ·  {self.evaluator}  ·  ")
+        title.append(f"  ·  {printable(self.evaluator)}  ·  ")
         if question is not None:
             title.append(f"question {self.index + 1} of {len(self.questions)}", style="bold")
             title.append(f"  ·  motion {self.motion_numbers[question.uid]} of {len(self.motion_numbers)}")

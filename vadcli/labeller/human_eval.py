@@ -19,6 +19,8 @@ one sitting instead (its trajectories shuffled, each trajectory's questions toge
 
 Nothing is lost: every answer is appended to ``answers_path`` (JSON lines, flushed and fsynced) as
 soon as it is given; a later run with the same file reuses the answers it holds and asks the rest.
+One person at a time: each sitting (``run``, ``ask_all``, a question asked on its own) holds the
+answers file's lock (``vadcli.locks``); a second evaluator on the same file is refused, naming the first.
 """
 
 from __future__ import annotations
@@ -47,6 +49,7 @@ from vadcli.labeller.questions import (
     random_order,
 )
 from vadcli.labeller.terminal_render import DEFAULT_FPS
+from vadcli.locks import acquire
 from vadcli.types import Trajectory
 
 if TYPE_CHECKING:
@@ -104,6 +107,10 @@ class HumanEvaluator:
 
     def run(self, work: Callable[[HumanEvaluator], Result]) -> Result:
         """``work(self)`` with the interface open for all its questions (see the module docstring)."""
+        with self._sitting():
+            return self._run(work)
+
+    def _run(self, work: Callable[[HumanEvaluator], Result]) -> Result:
         if self.plain:
             return work(self)
         from vadcli.labeller.eval_app import EvaluationApp
@@ -154,7 +161,20 @@ class HumanEvaluator:
         assert found is not None
         return found
 
+    @contextmanager
+    def _sitting(self) -> Iterator[None]:
+        """Hold the answers file's lock (taking it again inside a sitting is counted, not refused)."""
+        if self.log.path is None:
+            yield
+            return
+        with acquire(self.log.path, labeller=self.name):
+            yield
+
     def _ask(self, questions: Sequence[Question]) -> None:
+        with self._sitting():
+            self._ask_unlocked(questions)
+
+    def _ask_unlocked(self, questions: Sequence[Question]) -> None:
         todo = [q for q in questions if q.key not in self.log]
         if todo:
             if self.plain:

@@ -16,6 +16,7 @@ from rich.text import Text
 from textual.app import App, ComposeResult
 from textual.widgets import Footer, Static
 
+from vadcli.console import printable
 from vadcli.labeller.widgets import AnimationView, HelpScreen, playback_text
 
 FRAME_CSS = """
@@ -83,7 +84,9 @@ class MotionApp(App[None]):
             self.query_one("#playback", Static).update(playback)
 
     def _status(self, message: str, *, error: bool = False) -> None:
-        self.query_one("#status", Static).update(Text(message, style="bold red" if error else ""))
+        # Messages quote file names, labeller names and typed text: never raw control characters.
+        shown = "\n".join(printable(line, limit=500) for line in message.splitlines())
+        self.query_one("#status", Static).update(Text(shown, style="bold red" if error else ""))
 
     # ------------------------------------------------------------------------------ playback
     def _playback_changed(self) -> None:

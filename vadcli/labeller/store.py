@@ -13,7 +13,11 @@ appears at once however large the session; ``flush``/``close`` wait for it, and 
 in ``save_error`` (the next change writes everything again).
 
 Resume: when the output already exists and holds the same trajectories as the input (same uids in the
-same order), its labels are taken back and the queue starts at the first query without one.
+same order), its labels are taken back and the queue starts at the first query without one. Labels
+there by another labeller are not mixed with this one's unless asked for (``add_labeller``).
+
+One writer per output: the store holds the output's lock (``vadcli.locks``) from ``open`` to
+``close``; a second labeller on the same output is refused at once, naming the first.
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from vadcli.errors import OutputError, PreconditionError
+from vadcli.locks import OutputLock, acquire
 from vadcli.session.io import load_session, write_session
 from vadcli.session.model import Label, Session, StoredTrajectory, now_iso
 
@@ -77,6 +82,7 @@ class LabelStore:
     saved_labels: int = 0
     """How many of ``own`` the output file held after the last completed save."""
     _saver: _BackgroundSaver | None = field(default=None, repr=False)
+    _output_lock: OutputLock | None = field(default=None, repr=False)
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
     # ------------------------------------------------------------------------------- opening
@@ -90,8 +96,10 @@ class LabelStore:
         relabel: bool = False,
         mode: str = "app",
         argv: Sequence[str] = (),
+        add_labeller: bool = False,
     ) -> LabelStore:
-        """Read the input, and the output if it exists (to resume); nothing is written yet."""
+        """Take the output's lock, read the input and the output if it exists (to resume); nothing is
+        written yet. ``add_labeller``: resume an output holding another labeller's labels."""
         if str(output_path) == "-":
             raise OutputError("interactive labelling saves after every label; give a file with -o, not '-'")
         output = Path(output_path)
@@ -114,12 +122,17 @@ class LabelStore:
             argv=tuple(argv),
             parents=(loaded.parent_record(),),
         )
-        if output.exists():
-            store._resume(load_session(output).session)
         _check_writable(output)
+        store._output_lock = acquire(output, labeller=labeller)
+        try:
+            if output.exists():
+                store._resume(load_session(output).session, add_labeller=add_labeller)
+        except BaseException:
+            store.close()
+            raise
         return store
 
-    def _resume(self, previous: Session) -> None:
+    def _resume(self, previous: Session, *, add_labeller: bool = False) -> None:
         mine = [t.uid for t in self.base.trajectories]
         theirs = [t.uid for t in previous.trajectories]
         if mine != theirs:
@@ -134,6 +147,13 @@ class LabelStore:
             for label in previous.labels
             if _signature(label) not in inherited and label.trajectory in queued
         ]
+        others = sorted({label.labeller for label in self.own if label.labeller != self.labeller})
+        if others and not add_labeller:
+            names = ", ".join(repr(name) for name in others)
+            raise OutputError(
+                f"{self.output_path}: holds labels by {names}; resuming as {self.labeller!r} would mix "
+                "two people's labels (add --add-labeller to do so, or choose another output)"
+            )
         self.session_id = previous.session_id
         self.created_at = previous.created_at
         self.resumed = len(self.own)
@@ -234,13 +254,18 @@ class LabelStore:
                 raise self._saver.error
 
     def close(self) -> None:
-        """Flush and stop the writer thread."""
-        if self._saver is not None:
-            try:
-                self.flush()
-            finally:
-                self._saver.stop()
-                self._saver = None
+        """Flush, stop the writer thread and give back the output's lock."""
+        try:
+            if self._saver is not None:
+                try:
+                    self.flush()
+                finally:
+                    self._saver.stop()
+                    self._saver = None
+        finally:
+            if self._output_lock is not None:
+                self._output_lock.release()
+                self._output_lock = None
 
 
 class _BackgroundSaver:

@@ -12,6 +12,7 @@ planner settings flat) are migrated on read; files are always written in the cur
 
 from __future__ import annotations
 
+import io
 import json
 from collections.abc import Sequence
 from pathlib import Path
@@ -21,7 +22,7 @@ import h5py
 import numpy as np
 
 from vadcli import __version__
-from vadcli.atomic import replacing
+from vadcli.atomic import replace_with_bytes
 from vadcli.errors import SessionFileError
 from vadcli.session import schema as S
 from vadcli.session.model import ExperimentResults, RunResult, now_iso
@@ -55,6 +56,9 @@ def read_experiment_results(path: str | Path) -> ExperimentResults:
         raise SessionFileError(f"{name}: not a vad experiment results file (not HDF5)")
     try:
         with h5py.File(file, "r") as handle:
+            from vadcli.session.io import audit_file
+
+            audit_file(handle, name)
             return _read(handle, name)
     except SessionFileError:
         raise
@@ -285,8 +289,12 @@ def _parse_json(raw: Any, where: str) -> Any:
 
 # ------------------------------------------------------------------------------------- writing
 def write_experiment_results(path: str | Path, contents: ExperimentResults) -> None:
-    """Write the whole results file atomically (temp file + rename), in the current format version."""
-    with replacing(path) as temp, h5py.File(temp, "w", track_order=True) as handle:
+    """Write the whole results file atomically (temp file + rename), in the current format version.
+
+    The HDF5 file is built in memory and then written as bytes, so a full disk is one plain error and
+    the earlier file stays whole (HDF5 failing inside its own writes could crash the process)."""
+    buffer = io.BytesIO()
+    with h5py.File(buffer, "w", track_order=True) as handle:
         handle.attrs[S.ATTR_FORMAT] = S.RESULTS_FORMAT_NAME
         handle.attrs[S.ATTR_FORMAT_VERSION] = S.RESULTS_FORMAT_VERSION
         handle.attrs[S.ATTR_FORMAT_MINOR] = S.RESULTS_FORMAT_MINOR
@@ -298,6 +306,7 @@ def write_experiment_results(path: str | Path, contents: ExperimentResults) -> N
         runs = handle.create_group(S.RUNS)
         for key in sorted(contents.results):
             _write_run(runs.create_group(S.run_group(key)), contents.results[key])
+    replace_with_bytes(path, buffer.getvalue())
 
 
 def _write_run(group: h5py.Group, result: RunResult) -> None:

@@ -2,8 +2,8 @@
 files of ``vad experiment`` (``RESULTS_LAYOUT``, format version 2).
 
 ``docs/session-format.md`` embeds the tables generated from ``LAYOUT`` and ``RESULTS_LAYOUT``
-(``python -m vadcli.session.schema`` and ``python -m vadcli.session.schema --results``) and a test holds
-them equal. Every name used by the readers and writers is a constant here.
+(``python -m vadcli.session.schema``, ``--results`` and ``--limits``) and a test holds them equal.
+Every name used by the readers and writers is a constant here.
 """
 
 from __future__ import annotations
@@ -79,6 +79,56 @@ MODEL_TRAINING = "training"
 MODEL_EMOTIONS = "emotions"
 
 ORIGINS = ("query", "generate", "say", "evaluate", "import")
+
+# ------------------------------------------------------------------ limits of what a reader accepts
+# A session file may come from anyone. The reader checks every dataset's shape, dtype and size against
+# these limits (and the robot spec in the file) before it reads any data, so memory stays bounded for
+# any input; anything beyond them is one SessionFileError line naming the file and the HDF5 path.
+MAX_FILE_BYTES = 2 * 2**30
+"""A session file (or standard input, spooled to a temporary file) larger than this is refused unread."""
+MAX_DATA_BYTES = 1 * 2**30
+"""All the datasets of one file together, as float64 (the largest sizes a reader allocates)."""
+MAX_CHUNK_BYTES = 64 * 2**20
+"""One chunk of a chunked dataset (HDF5 decompresses whole chunks)."""
+MAX_WAYPOINTS = 100_000
+"""States per trajectory (T + 1): VacuumBot plans about 40, a 100 Hz minute of Cassie is 6,000."""
+MAX_DIMENSION = 1_000
+"""States, controls or features per waypoint (robot_spec), and each width of a network."""
+MAX_TRAJECTORIES = 100_000
+MAX_TASKS = 100_000
+MAX_LABELS = 1_000_000
+MAX_HISTORY = 10_000
+"""Entries of /provenance/history (one per command that shaped the file)."""
+MAX_NETWORKS = 64
+"""Networks of a model (one per evaluation emotion for SEP)."""
+MAX_NETWORK_VALUES = 10_000_000
+"""Values of one network parameter."""
+MAX_JSON_BYTES = 16 * 2**20
+"""One JSON attribute or string (meta, params, robot_spec, training, a history entry, evaluation)."""
+MAX_STRING_CHARS = 4_096
+"""One plain string attribute or label cell (uid, labeller, the text of a label, ...)."""
+MAX_DEPTH = 6
+"""Group nesting (the layout's deepest dataset, /model/networks/<name>/<parameter>, is at depth 4)."""
+MAX_MEMBERS = 1_000_000
+"""Groups and datasets of one file."""
+
+LIMITS: list[tuple[str, int, str]] = [
+    ("MAX_FILE_BYTES", MAX_FILE_BYTES, "bytes of a session file or of standard input"),
+    ("MAX_DATA_BYTES", MAX_DATA_BYTES, "bytes of all datasets of one file together (as float64)"),
+    ("MAX_CHUNK_BYTES", MAX_CHUNK_BYTES, "bytes of one chunk of a chunked dataset"),
+    ("MAX_WAYPOINTS", MAX_WAYPOINTS, "states per trajectory (T + 1)"),
+    ("MAX_DIMENSION", MAX_DIMENSION, "states, controls or features per waypoint; each network width"),
+    ("MAX_TRAJECTORIES", MAX_TRAJECTORIES, "trajectories per file"),
+    ("MAX_TASKS", MAX_TASKS, "tasks per file"),
+    ("MAX_LABELS", MAX_LABELS, "labels per file"),
+    ("MAX_HISTORY", MAX_HISTORY, "entries of /provenance/history"),
+    ("MAX_NETWORKS", MAX_NETWORKS, "networks of a model"),
+    ("MAX_NETWORK_VALUES", MAX_NETWORK_VALUES, "values of one network parameter"),
+    ("MAX_JSON_BYTES", MAX_JSON_BYTES, "bytes of one JSON attribute or string"),
+    ("MAX_STRING_CHARS", MAX_STRING_CHARS, "characters of one plain string attribute or label cell"),
+    ("MAX_DEPTH", MAX_DEPTH, "group nesting"),
+    ("MAX_MEMBERS", MAX_MEMBERS, "groups and datasets of one file"),
+]
 
 LAYOUT: list[tuple[str, str, str, str]] = [
     (
@@ -293,6 +343,14 @@ def results_layout_markdown() -> str:
     return layout_markdown(RESULTS_LAYOUT)
 
 
+def limits_markdown() -> str:
+    """The reader's limits (``LIMITS``) as Markdown; docs/session-format.md embeds it."""
+    lines = ["| limit | value | what |", "|---|---|---|"]
+    for name, value, what in LIMITS:
+        lines.append(f"| `{name}` | {value:,} | {what} |")
+    return "\n".join(lines) + "\n"
+
+
 def key(prefix: str, index: int) -> str:
     return f"{prefix}{index:0{KEY_DIGITS}d}"
 
@@ -310,4 +368,9 @@ def run_group(run: str) -> str:
 if __name__ == "__main__":
     import sys
 
-    print(results_layout_markdown() if "--results" in sys.argv[1:] else layout_markdown(), end="")
+    if "--results" in sys.argv[1:]:
+        print(results_layout_markdown(), end="")
+    elif "--limits" in sys.argv[1:]:
+        print(limits_markdown(), end="")
+    else:
+        print(layout_markdown(), end="")
