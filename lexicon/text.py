@@ -16,6 +16,16 @@ from vadcli.types import VAD
 MAX_CHARACTERS = 2000
 """Longer texts are cut to this many characters (with a warning); the model sees at most 256 word pieces."""
 _WORD = re.compile(r"^[A-Za-z][A-Za-z'\-]*$")
+WRAPPING = "!?.,;:\"'()[]{}<>«»“”‘’…*_~-"
+"""Characters stripped from both ends of a text before deciding that it is a single word: ``"furious!"``
+and ``'"Furious."'`` go to the lexicon like ``furious``."""
+
+
+def single_word(text: str) -> str | None:
+    """The word ``text`` is, once ``WRAPPING`` punctuation is stripped from its ends, or None when it is
+    not one word (letters, inner hyphens and apostrophes)."""
+    word = text.strip().strip(WRAPPING)
+    return word if _WORD.match(word) else None
 
 
 @dataclass(frozen=True)
@@ -68,9 +78,11 @@ def text_to_vad(
 ) -> TextVAD:
     """Map a word or sentence to VAD.
 
-    A single word (letters, hyphens, apostrophes) is looked up in ``lexicon`` (default: the bundled
-    Warriner norms) with lemma fallbacks; the six evaluation emotions keep their fixed targets
-    (SPEC §6). Anything else, and words the lexicon lacks, go to the sentence model.
+    A single word (letters, hyphens, apostrophes; punctuation and quotes around it are ignored, see
+    ``single_word``) is looked up in ``lexicon`` (default: the bundled Warriner norms) with lemma
+    fallbacks; the six evaluation emotions keep the fixed targets the paper uses for them. Anything
+    else, and words the lexicon lacks, go to the sentence model. ``text`` in the answer is the text as
+    given (whitespace collapsed), punctuation included.
     """
     if not isinstance(text, str):
         raise InvalidInputError(f"text must be a string, got {type(text).__name__}")
@@ -81,8 +93,9 @@ def text_to_vad(
     if len(stripped) > MAX_CHARACTERS:
         warnings.append(f"text of {len(stripped)} characters cut to the first {MAX_CHARACTERS}")
         stripped = stripped[:MAX_CHARACTERS]
-    if _WORD.match(stripped):
-        word = stripped.lower()
+    bare = single_word(stripped)
+    if bare is not None:
+        word = bare.lower()
         if use_fixed_emotions and word in EVALUATION_EMOTIONS:
             return TextVAD(
                 stripped,
@@ -94,13 +107,13 @@ def text_to_vad(
         from lexicon.registry import load_lexicon
 
         table = load_lexicon(lexicon)
-        found = table.get(stripped)
+        found = table.get(bare)
         if found is not None:
             detail = f"{found.matched_word!r} ({found.rule})"
             return TextVAD(
                 stripped, found.vad, "lexicon", f"{table.name}:{table.sha256[:12]}", detail, tuple(warnings)
             )
-        warnings.append(f"{stripped!r} is not in the {table.name} lexicon; using the sentence model")
+        warnings.append(f"{bare!r} is not in the {table.name} lexicon; using the sentence model")
     model = (sentence_model or _sentence_model_or_none)()
     if model is None:
         raise UnknownWordError(

@@ -115,3 +115,61 @@ class TorchRobot(Robot, Protocol):
     def torch_base_cost(self, controls: torch.Tensor, active: torch.Tensor) -> torch.Tensor:
         """Shape (B,): the task's base cost (no style)."""
         ...
+
+
+@runtime_checkable
+class HasUnits(Protocol):
+    """A robot that names the unit of each state and control (``"px/s"``, ``"rad"``, ``"1"``: none)."""
+
+    state_units: tuple[str, ...]
+    control_units: tuple[str, ...]
+
+
+@runtime_checkable
+class Interpolating(Protocol):
+    """A robot that says how its motion runs between waypoints: each position row moves with a constant
+    acceleration within an interval (its velocity row changes linearly); other rows hold their value."""
+
+    position_rows: tuple[int, ...]
+    velocity_rows: tuple[int, ...]
+    """The state row of each position's rate (same length as ``position_rows``)."""
+
+    def interval_accelerations(self, trajectory: Trajectory) -> FloatArray:
+        """Shape (T, P): the constant acceleration of each position row in each interval, as the
+        robot's dynamics integrate it."""
+        ...
+
+
+def sample_constant_acceleration(
+    trajectory: Trajectory,
+    position_rows: tuple[int, ...],
+    velocity_rows: tuple[int, ...],
+    accelerations: FloatArray,
+    times: FloatArray,
+) -> tuple[FloatArray, FloatArray]:
+    """States (N, S) and accelerations (N, P) at ``times`` (seconds from the start, within the motion).
+
+    Inside interval k (from waypoint k): ``p = p_k + v_k t + a_k t^2 / 2``, ``v = v_k + a_k t``; rows that
+    are neither positions nor velocities hold waypoint k's value. At a waypoint's own time the result is
+    the stored waypoint, bit for bit; the acceleration given there is the interval's that starts there
+    (zero at the last waypoint).
+    """
+    knots = trajectory.times
+    query = np.asarray(times, dtype=np.float64)
+    if query.ndim != 1 or np.any(query < 0.0) or np.any(query > knots[-1]):
+        raise ValueError(f"times must lie in [0, {knots[-1]:g}] s")
+    interval = np.clip(np.searchsorted(knots, query, side="right") - 1, 0, trajectory.steps - 1)
+    elapsed = (query - knots[interval])[:, None]
+    positions, velocities = list(position_rows), list(velocity_rows)
+    acceleration = accelerations[interval]
+    states = trajectory.states[interval].copy()
+    start_velocity = states[:, velocities]
+    states[:, positions] = states[:, positions] + start_velocity * elapsed + 0.5 * acceleration * elapsed**2
+    states[:, velocities] = start_velocity + acceleration * elapsed
+    at_knot = np.searchsorted(knots, query, side="left")
+    exact = (at_knot < len(knots)) & (knots[np.minimum(at_knot, len(knots) - 1)] == query)
+    states[exact] = trajectory.states[at_knot[exact]]
+    acceleration = acceleration.copy()
+    last = exact & (at_knot == trajectory.steps)
+    acceleration[last] = 0.0
+    return states, acceleration

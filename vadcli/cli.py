@@ -32,6 +32,7 @@ from vadcli.cli_common import (
     emit_json,
     explicit_task,
     load,
+    plain_metavars,
     plan_settings,
     reported_errors,
     reporter,
@@ -138,18 +139,24 @@ def _summarise_trajectories(session: Session, report: RichReporter, as_json: boo
         emit_json({"trajectories": rows})
         return
     from rich.table import Table
+    from rich.text import Text
 
-    table = Table(title=title, title_justify="left")
+    from vadcli.console import printable
+
+    table = Table(title=Text(printable(title)), title_justify="left")
     for column in ("#", "target", "name", "simulated human sees", "solver", "iters", "duration"):
         table.add_column(column, justify="right" if column in ("#", "iters", "duration") else "left")
     for row in rows:
         target = "-" if row["target"] is None else "(" + ", ".join(f"{v:+.2f}" for v in row["target"]) + ")"
         seen = "(" + ", ".join(f"{v:+.2f}" for v in row["perceived"]) + ")"
-        status = row["status"] + ("" if row["success"] else " [red]✗ not reached[/red]")
+        # Names and statuses come from files: control characters escaped, never read as rich markup.
+        status = Text(printable(row["status"]))
+        if not row["success"]:
+            status.append(" ✗ not reached", style="red")
         table.add_row(
             str(row["index"]),
             target,
-            row["target_name"],
+            Text(printable(row["target_name"])),
             seen,
             status,
             str(row["iterations"]),
@@ -169,6 +176,10 @@ def label(
     ] = None,
     labeller: Annotated[str | None, typer.Option(help="Name recorded with each label.")] = None,
     relabel: Annotated[bool, typer.Option(help="Label already-labelled trajectories again.")] = False,
+    add_labeller: Annotated[
+        bool,
+        typer.Option("--add-labeller", help="Resume an output another labeller started, adding to it."),
+    ] = False,
     plain: Annotated[bool, typer.Option("--plain", help="Prompt line by line (no full-screen app).")] = False,
     motion: Annotated[str, typer.Option(help="Plain mode: show motions as gif | strip | none.")] = "gif",
     motion_dir: Annotated[Path | None, typer.Option(help="Plain mode: folder for motion files.")] = None,
@@ -180,9 +191,19 @@ def label(
 
     A person watches each motion and answers with sliders or words; every accepted label is saved at
     once, and running the same command again resumes where it stopped.
+
+    CSV rules: columns 'trajectory' (a uid, or a 0-based index in ASCII digits) and
+    valence,arousal,dominance (ASCII numbers in [-1, 1]) or text, optionally labeller; one row per
+    trajectory (a trajectory named twice is refused, naming both lines); at most 100,000 rows,
+    10,000 characters a field and 64 MiB; UTF-8 text. A trajectory labelled before needs --relabel
+    (its new label is added to the old). The whole file is imported or nothing: each row is one
+    stored label, and `vad train` uses each.
     """
-    from vadcli.commands.label import LabelOptions, run_csv, run_simulated
+    from vadcli.commands.label import LabelOptions, check_labeller, run_csv, run_simulated
     from vadcli.errors import InvalidOptionError
+
+    if labeller is not None:
+        check_labeller(labeller, "--labeller")
 
     if simulated and from_csv is not None:
         raise InvalidOptionError("choose one labeller: --simulated, --from-csv FILE, or neither (a person)")
@@ -201,8 +222,9 @@ def label(
             lexicon=lexicon,
             fps=fps,
             argv=["vad", *sys.argv[1:]],
+            add_labeller=add_labeller,
         )
-        reporter(quiet).info(f"{added} labels this run → {output}")
+        reporter(quiet).info(f"{_count(added, 'label')} this run → {output}")
         return
     report = reporter(quiet)
     loaded = load([session_file])[0]
@@ -215,7 +237,12 @@ def label(
         result = run_csv(loaded.session, from_csv, options, text_to_vad=_text_to_vad_or_none(), report=report)
     write(result, output, [session_file], [loaded])
     added = len(result.labels) - len(loaded.session.labels)
-    report.info(f"{added} labels → {output} ({len(result.labels)} in all)")
+    report.info(f"{_count(added, 'label')} → {output} ({len(result.labels)} in all)")
+
+
+def _count(number: int, noun: str) -> str:
+    """``1 label``, ``2 labels``."""
+    return f"{number} {noun}{'' if number == 1 else 's'}"
 
 
 def _text_to_vad_or_none() -> Any:
@@ -311,7 +338,15 @@ def generate(
     target = resolve_target(emotion, vad, lexicon)
     task = explicit_task(record.robot, task_values, start=start, dust=dust, goal=goal, cones=cones)
     session = run(record, [target], options, tasks=[task] if task else None, report=report)
-    write(session, output, [model], [loaded])
+    from vadcli.exports import write_output
+
+    write_output(
+        session,
+        output,
+        inputs=[model],
+        caption=f"{emotion or vad}",
+        session_writer=lambda s, o: write(s, o, [model], [loaded]),
+    )
     _export_pictures(session, gif, png, caption=f"{emotion or vad}")
     _summarise_trajectories(session, report, as_json, title=f"generated for {emotion or vad} → {output}")
 
@@ -344,7 +379,7 @@ def info(
         return
     from rich.console import Console
 
-    Console().print(render(data, loaded.session))
+    Console(highlight=False).print(render(data, loaded.session))
 
 
 # ----------------------------------------------------------------------------------------- demo
@@ -361,31 +396,6 @@ def demo(
 
     report = reporter(quiet)
     run(DemoOptions(out=out, rounds=rounds, batch=batch, seed=seed), report=report)
-
-
-# ---------------------------------------------------------------------------------------- render
-@app.command()
-def render(
-    session_file: Annotated[str, typer.Argument(help="Session file with trajectories.")],
-    output: Annotated[Path, typer.Option("--output", "-o", help="out.gif, out.png or out.mp4")],
-    index: Annotated[int, typer.Option(help="Which trajectory (0-based).")] = 0,
-) -> None:
-    """Draw one trajectory of a file as an animated GIF, an MP4 video or a PNG frame strip."""
-    from vadcli.errors import InvalidOptionError
-
-    loaded = load([session_file])[0]
-    items = loaded.session.trajectories
-    if not 0 <= index < len(items):
-        raise InvalidOptionError(
-            f"--index {index} is out of range: {session_file} holds {len(items)} trajectories"
-        )
-    traj = items[index].trajectory
-    caption = items[index].target_name or (str(traj.target) if traj.target else None)
-    if output.suffix.lower() not in (".gif", ".png", ".mp4"):
-        raise InvalidOptionError(f"{output}: choose a .gif, .png or .mp4 output")
-    from vadcli.labeller.video import write_motion
-
-    write_motion(traj, output, caption=caption)
 
 
 def _read_text(text: str) -> str:
@@ -432,9 +442,13 @@ def vad_command(
 def say(
     text: Annotated[str, typer.Argument(help="What the motion should express ('-' reads stdin).")],
     output: Annotated[
-        list[Path] | None,
+        list[str] | None,
         typer.Option(
-            "--output", "-o", help="Export(s) by suffix: .h5 session, .csv waypoints, .json, .gif, .png."
+            "--output",
+            "-o",
+            metavar="FILE",
+            help="Export(s), by suffix: .h5 session ('-' for stdout), .csv, .json, .gif, .png, .mp4 "
+            "(repeatable; see docs/exports.md).",
         ),
     ] = None,
     robot: Annotated[str | None, typer.Option(help="Robot (default: the model's, else vacuumbot).")] = None,
@@ -454,30 +468,35 @@ def say(
     """Text -> VAD -> an emotive trajectory (works without a model: a default one is shipped)."""
     check_robot(robot)
     outputs = list(output or [])
-    from vadcli.exports import SESSION_SUFFIXES, check_export_paths
-
-    check_export_paths(outputs)
+    for path in outputs:
+        check_output(path, [model] if model else [], as_json)
     message = _read_text(text)
     from vadcli.commands.say import SayOptions, describe, run
     from vadcli.commands.summary import choose_robot
+    from vadcli.exports import output_format, write_output
 
     report = reporter(quiet)
     parents = load([model]) if model is not None else []
     record = parents[0].require_model() if parents else None
     chosen = choose_robot(robot, [p.session for p in parents])
+    for path in outputs:
+        output_format(path, None, chosen)
     task = explicit_task(chosen, task_values, start=start, dust=dust, goal=goal, cones=cones)
     options = SayOptions(robot=chosen, task_seed=task_seed, lexicon=lexicon)
     session, mapped = run(message, options, model=record, task=task, report=report)
     summary = describe(session, mapped)
     v, a, d = mapped.vad.as_array()
     caption = f'"{mapped.text[:40]}" V{v:+.2f} A{a:+.2f} D{d:+.2f}'
+    inputs = [model] if model else []
     for path in outputs:
-        if path.suffix.lower() in SESSION_SUFFIXES:
-            write(session, str(path), [model] if model else [], parents)
-        else:
-            from vadcli.exports import export_trajectory
-
-            export_trajectory(session, path, caption=caption, summary=summary)
+        write_output(
+            session,
+            path,
+            inputs=inputs,
+            caption=caption,
+            summary=summary,
+            session_writer=lambda s, o: write(s, o, inputs, parents),
+        )
     if as_json:
         emit_json(summary)
         return
@@ -485,7 +504,11 @@ def say(
     pv, pa, pd = summary["perceived"]
     solver = summary["solver"]
     ok = "[green]reached the goal[/green]" if solver["success"] else "[red]did NOT reach the goal[/red]"
-    report.info(f'text      "{mapped.text}"')
+    from rich.markup import escape
+
+    from vadcli.console import printable
+
+    report.info(f'text      "{escape(printable(mapped.text))}"')
     report.info(f"VAD       V {v:+.2f}  A {a:+.2f}  D {d:+.2f}   from {mapped.source} ({mapped.backend})")
     report.info(
         f"perceived V {pv:+.2f}  A {pa:+.2f}  D {pd:+.2f}   (the simulated human's reading of the motion)"
@@ -495,7 +518,9 @@ def say(
         f"{summary['duration_s']:.1f} s motion"
     )
     for path in outputs:
-        report.info(f"wrote     {path}")
+        report.info(f"wrote     {escape(printable(path))}")
+    if not outputs:
+        report.info("[dim]nothing written: add -o FILE (.h5, .csv, .json, .gif, .png, .mp4) to keep it[/dim]")
 
 
 @app.command()
@@ -537,12 +562,15 @@ def version() -> None:
 
 def _mount_sub_apps() -> None:
     """The commands that live in their own CLI modules (each imports only light modules at load)."""
-    from vadcli import cli_eval
+    from vadcli import cli_eval, cli_export, cli_model
     from vadcli.cli_lexicon import lexicon_app
     from vadcli.cli_lm import lm_app
 
     app.add_typer(lexicon_app, name="lexicon", help="Word lexicons: look up words, add NRC or CSV files.")
     cli_eval.register(app)
+    cli_export.register(app)
+    cli_model.register(app)
+    plain_metavars(app)
     app.add_typer(lm_app, name="lm", help="The EmoBank-tuned sentence model: train, evaluate, baselines.")
 
 

@@ -9,7 +9,11 @@ from __future__ import annotations
 
 import functools
 import json
+import os
+import signal
 import sys
+import threading
+import typing
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import replace
@@ -103,6 +107,9 @@ def write(session: Session, output: str, inputs: Sequence[str], parents: Sequenc
         last["parents"] = [p.parent_record() for p in parents]
         history[-1] = last
     write_session(replace(session, history=tuple(history)), output, inputs=inputs)
+    claim = _claims.pop(output, None)
+    if claim is not None:
+        claim.release()
 
 
 def emit_json(data: Any) -> None:
@@ -110,11 +117,20 @@ def emit_json(data: Any) -> None:
 
 
 def check_output(output: str, inputs: Sequence[str], as_json: bool = False) -> None:
-    """Refuse outputs that cannot work: JSON and HDF5 both on stdout, HDF5 to a terminal, an input."""
+    """Refuse outputs that cannot work, and claim the output for this command.
+
+    Refused: JSON and HDF5 both on stdout, HDF5 to a terminal or a closed stdout, an input, anything
+    but a regular file (``/dev/null``, a FIFO, a directory, a device). The claim is the output's lock
+    (``vadcli.locks``): a second command writing the same output is refused at once, naming this one.
+    It is held until ``write`` has written the output or the command ends (``reported_errors``).
+    """
+    from vadcli.atomic import check_replaceable
     from vadcli.errors import InvalidOptionError, OutputError
 
     if output == "-" and as_json:
         raise InvalidOptionError("--json and -o - both want stdout; write the session to a file")
+    if output == "-" and sys.stdout is None:
+        raise OutputError("standard output is closed; give a file with -o")
     if output == "-" and sys.stdout.isatty():
         raise InvalidOptionError("refusing to write binary HDF5 to a terminal; use -o FILE or pipe it")
     if output != "-":
@@ -124,14 +140,40 @@ def check_output(output: str, inputs: Sequence[str], as_json: bool = False) -> N
                 raise OutputError(
                     f"{output}: refusing to overwrite an input file; choose another output path"
                 )
+        check_replaceable(output)
+        _claim(output)
+
+
+_claims: dict[str, Any] = {}
+"""The outputs this process's command claimed (``check_output``): path -> ``vadcli.locks.OutputLock``."""
+
+
+def _claim(output: str) -> None:
+    folder = Path(output).parent
+    if output in _claims or not folder.is_dir() or not os.access(folder, os.W_OK):
+        return  # a missing or read-only folder is reported by the write, as before
+    from vadcli.locks import acquire
+
+    _claims[output] = acquire(output)
+
+
+def _release_claims(keep: int = 0) -> None:
+    for output in list(_claims)[keep:]:
+        _claims.pop(output).release()
 
 
 @contextmanager
 def reported_errors() -> Iterator[None]:
     """Every VadError as one ``error: ...`` line on stderr and its exit code; Ctrl-C as exit 130; a
-    closed pipe quietly. The one mapping of every ``vad`` command (and of sub-apps run on their own)."""
+    closed pipe quietly. The one mapping of every ``vad`` command (and of sub-apps run on their own).
+
+    A file-size limit (``ulimit -f``) makes a write fail with EFBIG, one line, instead of killing the
+    process with SIGXFSZ; the outputs claimed inside are released on leaving."""
     from vadcli.errors import VadError
 
+    if hasattr(signal, "SIGXFSZ") and threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    claimed = len(_claims)
     try:
         yield
     except VadError as error:
@@ -143,6 +185,8 @@ def reported_errors() -> Iterator[None]:
         raise SystemExit(130) from None
     except BrokenPipeError:
         raise SystemExit(1) from None
+    finally:
+        _release_claims(keep=claimed)
 
 
 def one_line_errors(command: Callable[..., None]) -> Callable[..., None]:
@@ -154,3 +198,50 @@ def one_line_errors(command: Callable[..., None]) -> Callable[..., None]:
             command(*args, **kwargs)
 
     return wrapped
+
+
+_FILE_WORDS = (
+    "model", "file", "output", "labels", "csv", "answers", "dir", "emobank", "figure", "out", "plot",
+)  # fmt: skip
+
+
+def plain_metavars(typer_app: typer.Typer) -> None:
+    """Name every option's value by what it is (``FILE``, ``N``, ``NUMBER``, ``TEXT``) where the
+    command does not, instead of typer's Python types (``<list[Path]>``, ``{session_file}``)."""
+    import inspect
+
+    for command in typer_app.registered_commands:
+        if command.callback is None:
+            continue
+        # The annotations are strings (postponed evaluation): resolve them once and keep the objects,
+        # so typer reads the very ParameterInfo objects given a metavar here.
+        hints = typing.get_type_hints(command.callback, include_extras=True)
+        defaults = inspect.signature(command.callback).parameters
+        for name, annotation in hints.items():
+            if name == "return":
+                continue
+            info = defaults[name].default
+            base = annotation
+            if typing.get_origin(annotation) is typing.Annotated:
+                base, *extra = typing.get_args(annotation)
+                info = next((e for e in extra if isinstance(e, typer.models.ParameterInfo)), info)
+            if isinstance(info, typer.models.ParameterInfo) and info.metavar is None:
+                info.metavar = _metavar(name, base, isinstance(info, typer.models.ArgumentInfo))
+        command.callback.__annotations__.update(hints)
+    for group in typer_app.registered_groups:
+        if group.typer_instance is not None:
+            plain_metavars(group.typer_instance)
+
+
+def _metavar(name: str, annotation: Any, argument: bool) -> str | None:
+    kinds = [a for a in typing.get_args(annotation) if a is not type(None)] or [annotation]
+    kind = kinds[0]
+    if typing.get_origin(kind) is list:
+        kind = typing.get_args(kind)[0]
+    if kind is bool:
+        return None
+    if any(word in name for word in _FILE_WORDS) or kind is Path:
+        return "FILE" if argument or kind is not Path or "dir" not in name else "DIR"
+    if argument:
+        return name.upper()
+    return {int: "N", float: "NUMBER"}.get(kind, "TEXT")

@@ -71,6 +71,11 @@ class RobotEntry:
     """Command-line values that make an explicit task with the robot's ``make_task``."""
     exporters: Mapping[str, str] = field(default_factory=dict)
     """Extra file formats: name -> function ``(trajectory, path) -> path``."""
+    rosbag_layout: str = "vadcli.exports:joint_trajectory_messages"
+    """ROS 2 bag messages of one trajectory: a function ``(robot, trajectory, samples, typestore) ->
+    [(topic, msgtype, message)]`` (topics relative to the trajectory's namespace). The default, a
+    ``trajectory_msgs/msg/JointTrajectory`` of the robot's position rows, suits any robot whose maths
+    give ``position_rows``, ``velocity_rows`` and ``interval_accelerations``."""
     terminal_rows_per_column: float | None = None
     """Terminal pictures: rows the robot's picture needs per column (None: as many as there are)."""
     picture: str = "each state channel (scaled to its range) against time; the bar is now"
@@ -207,6 +212,7 @@ BUILT_IN: tuple[RobotEntry, ...] = (
             "pelvis-csv": "vadcli.render.cassie:export_csv",
             "motion-csv": "vadcli.render.cassie:export_motion_csv",
         },
+        rosbag_layout="vadcli.exports:pelvis_path_messages",
         picture="left: top view with cones, goal and path; right: side view of pelvis height and pitch",
     ),
     RobotEntry(

@@ -317,9 +317,18 @@ class Cassie:
     state_low = STATE_LOW
     state_high = STATE_HIGH
     control_bound = CONTROL_BOUND
+    state_units = ("m", "m", "m", "m/s", "m/s", "m/s", "rad", "rad", "rad", "rad/s", "rad/s", "rad/s")
+    control_units = ("m/s^2", "m/s^2", "m/s^2", "rad/s^2", "rad/s^2", "rad/s^2")
+    position_rows = POSITION_ROWS
+    velocity_rows = VELOCITY_ROWS
 
     def __init__(self, parameters: CassieParameters | None = None) -> None:
         self.parameters = parameters or CassieParameters()
+
+    def interval_accelerations(self, trajectory: Trajectory) -> FloatArray:
+        """Shape (T, 6): the zero-order hold of the dynamics: each interval's acceleration is its
+        control (``q+ = q + dt v + dt^2 u / 2``, ``v+ = v + dt u`` is exact for it)."""
+        return np.array(trajectory.controls, dtype=np.float64)
 
     # ----------------------------------------------------------------------------------- tasks
     def make_task(

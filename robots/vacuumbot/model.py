@@ -84,6 +84,13 @@ class VacuumBot:
     success_projection_weights = (1.0, 0.1, 0.5)
     """Restoring the success constraint moves mostly the cart, little the arm."""
 
+    state_units = ("px", "rad", "px", "px/s", "rad/s", "px/s")
+    control_units = ("1", "1", "1")
+    """Controls are fractions of the largest accelerations ``CONTROL_SCALE`` (300 px/s^2, 10 rad/s^2,
+    1000 px/s^2)."""
+    position_rows = (0, 1, 2)
+    velocity_rows = (3, 4, 5)
+
     def __init__(self, parameters: VacuumBotParameters | None = None) -> None:
         self.parameters = parameters or VacuumBotParameters()
 
@@ -206,6 +213,18 @@ class VacuumBot:
             state = torch.where(active[:, k, None], new_state, state)
             states.append(state)
         return torch.stack(states, 1)
+
+    def interval_accelerations(self, trajectory: Trajectory) -> FloatArray:
+        """Shape (T, 3): the constant acceleration of x, theta and y in each interval.
+
+        The rollout advances positions by the mean of the old and new velocity, i.e. exactly by a
+        constant acceleration ``2 (p+ - p - v dt) / dt^2`` from the interval's start velocity (which is
+        ``(v+ - v) / dt`` except where a landing or a bound stops the cart at the interval's end).
+        """
+        states, dts = trajectory.states, trajectory.dts[:, None]
+        change = states[1:, :3] - states[:-1, :3] - states[:-1, 3:] * dts
+        accelerations: FloatArray = 2.0 * change / dts**2
+        return accelerations
 
     # ------------------------------------------------------------------------ costs, features
     @staticmethod

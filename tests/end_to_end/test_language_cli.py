@@ -90,18 +90,21 @@ def test_say_exports_a_session_waypoints_json_and_a_strip(tmp_path: Path) -> Non
 
     with (tmp_path / "say.csv").open(newline="") as handle:
         rows = list(csv.reader(handle))
-    spec = VacuumBot().spec
-    assert rows[0] == ["time_s", *spec.state_names, *spec.control_names]
+    units = ["x_px", "theta_rad", "y_px", "dx_px_s", "dtheta_rad_s", "dy_px_s", "u_x", "u_theta", "u_y"]
+    assert rows[0][-10:] == ["time_s", *units]
+    assert rows[0][:2] == ["trajectory", "robot"] and "model_hash" in rows[0]
     assert len(rows) == traj.steps + 2
-    body = rows[1:]
-    np.testing.assert_allclose([[float(v) for v in r[1:7]] for r in body], traj.states, atol=1e-6)
-    np.testing.assert_allclose([[float(v) for v in r[7:]] for r in body[:-1]], traj.controls, atol=1e-6)
-    np.testing.assert_allclose([float(r[0]) for r in body], traj.times, atol=1e-6)
+    body = [row[-10:] for row in rows[1:]]
+    assert {row[1] for row in rows[1:]} == {"vacuumbot"}
+    np.testing.assert_allclose([[float(v) for v in r[1:7]] for r in body], traj.states, atol=1e-9)
+    np.testing.assert_allclose([[float(v) for v in r[7:]] for r in body[:-1]], traj.controls, atol=1e-9)
+    np.testing.assert_allclose([float(r[0]) for r in body], traj.times, atol=1e-9)
     assert body[-1][7:] == ["", "", ""]
 
     exported = json.loads((tmp_path / "say.json").read_text())
-    assert exported["uid"] == printed["uid"]
-    np.testing.assert_allclose(exported["states"], traj.states)
+    assert exported["summary"]["uid"] == printed["uid"] == exported["trajectories"][0]["uid"]
+    exported_columns = exported["trajectories"][0]["columns"]
+    np.testing.assert_allclose(np.array([exported_columns[name] for name in units[:6]]).T, traj.states)
 
     with Image.open(tmp_path / "say.png") as strip:
         assert strip.width >= 320 and strip.height > strip.width  # a vertical strip of frames

@@ -36,7 +36,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("vadcli.planning", "vadcli.evaluation", "vadcli.exports", "vadcli.labeller"),
     ("vadcli.commands", "vadcli.default_models", "vadcli.experiment_plot"),
     ("vadcli.api", "vadcli.cli", "vadcli.cli_common", "vadcli.cli_eval", "vadcli.cli_lexicon",
-     "vadcli.cli_lm", "vadcli.__main__"),
+     "vadcli.cli_lm", "vadcli.cli_export", "vadcli.cli_model", "vadcli.__main__"),
 )  # fmt: skip
 
 

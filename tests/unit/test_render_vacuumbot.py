@@ -183,7 +183,7 @@ def test_a_full_disk_during_an_export_keeps_the_earlier_file(
         (lambda: write_waypoints_csv(["a"] * 6, ["b"] * 3, trajectory, csv), csv),
         (lambda: write_json({"vad": []}, summary), summary),
     ):
-        with pytest.raises(OutputError, match=rf"{path.name}: cannot write \(disk full\)"):
+        with pytest.raises(OutputError, match=rf"{path.name}: cannot write \(No space left on device\)"):
             write()
     assert {path: path.read_bytes() for path in before} == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["m.csv", "m.gif", "m.json", "m.png"]

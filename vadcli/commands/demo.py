@@ -23,6 +23,7 @@ from vadcli.queries import QueryTarget
 from vadcli.registry import load_robot, robot_entry
 from vadcli.session.io import write_session
 from vadcli.session.model import ModelRecord, Session, StoredTrajectory
+from vadcli.types import VAD
 
 
 @dataclass(frozen=True)
@@ -40,6 +41,22 @@ def pair_side_score(perceived: np.ndarray, low: np.ndarray, high: np.ndarray) ->
     """Where a perceived VAD lies on the segment from emotion A (0) to its opposite B (1)."""
     direction = high - low
     return float(np.dot(direction, perceived - low) / np.dot(direction, direction))
+
+
+def emotion_caption(name: str, target: VAD | None, perceived: np.ndarray) -> str:
+    """The caption of an emotion's GIF and strip: what the trajectory was planned for and what the
+    simulated human reads in it, e.g. ``joy: target V+0.98 A+0.96 D+0.94 · simulated human reads
+    V+0.61 A+0.72 D+0.40`` (a narrow band keeps the part before the `` · ``). ``target``: a ``VAD``
+    or None (then only the reading is shown)."""
+
+    def vad(values: np.ndarray) -> str:
+        v, a, d = (float(x) for x in values)
+        return f"V{v:+.2f} A{a:+.2f} D{d:+.2f}"
+
+    reading = f"simulated human reads {vad(perceived)}"
+    if target is None:
+        return f"{name}: {reading}"
+    return f"{name}: target {vad(target.as_array())} · {reading}"
 
 
 def held_out_set(robot_name: str, count: int, seed: int, report: Reporter) -> Session:
@@ -191,6 +208,7 @@ def run(options: DemoOptions, *, report: Reporter = NULL_REPORTER) -> dict[str, 
 
 
 def _emotion_rows(items: Any, robot: Any, out: Path, report: Reporter) -> list[dict[str, Any]]:
+    from lexicon import EVALUATION_EMOTIONS
     from vadcli.exports import write_gif_for, write_strip_for
 
     rows: list[dict[str, Any]] = []
@@ -203,9 +221,7 @@ def _emotion_rows(items: Any, robot: Any, out: Path, report: Reporter) -> list[d
         gif = ""
         if item.target_name not in seen:
             seen.add(item.target_name)
-            caption = (
-                f"{item.target_name}: sees V{perceived[0]:+.2f} A{perceived[1]:+.2f} D{perceived[2]:+.2f}"
-            )
+            caption = emotion_caption(item.target_name, EVALUATION_EMOTIONS.get(item.target_name), perceived)
             gif = f"{item.target_name}.gif"
             write_gif_for(robot.spec.name, traj, out / gif, caption=caption)
             write_strip_for(robot.spec.name, traj, out / f"{item.target_name}.png", caption=caption)

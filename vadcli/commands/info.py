@@ -1,13 +1,46 @@
-"""``vad info``: a readable summary of a session file (or JSON)."""
+"""``vad info``: a readable summary of a session file (or JSON), its lineage and what wrote it.
+
+Every string in a session file is untrusted: the human view passes each one through
+``vadcli.console.printable`` (control characters shown as escapes, long text cut) and hands rich
+``Text`` objects, never markup, so a session id holding ``ESC]0;...BEL`` cannot reach the terminal raw
+and one holding ``[/bold]`` cannot break rich. The JSON view keeps the values as they are
+(``json.dumps`` escapes control characters).
+"""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
+from vadcli.console import printable
 from vadcli.session.io import LoadedSession
 from vadcli.session.model import Session
+
+
+def _lineage_entry(entry: Mapping[str, Any]) -> dict[str, Any]:
+    parents = entry.get("parents") or []
+    return {
+        "command": entry.get("command"),
+        "time": entry.get("time"),
+        "argv": list(entry.get("argv") or []),
+        "seed": entry.get("seed"),
+        "tool_version": entry.get("tool_version"),
+        "parents": [
+            {"path": p.get("path"), "sha256": p.get("sha256"), "session_id": p.get("session_id")}
+            for p in parents
+            if isinstance(p, Mapping)
+        ],
+    }
+
+
+def _environment(loaded: LoadedSession) -> dict[str, Any] | None:
+    if loaded.path == "<stdin>":
+        return None  # the bytes are gone; the reader does not keep the environment (yet)
+    from vadcli.session.provenance import read_environment
+
+    return read_environment(loaded.path)
 
 
 def summary(loaded: LoadedSession) -> dict[str, Any]:
@@ -42,10 +75,8 @@ def summary(loaded: LoadedSession) -> dict[str, Any]:
         },
         "model": None,
         "evaluation": session.evaluation.get("summary") if session.evaluation else None,
-        "history": [
-            {"command": h.get("command"), "time": h.get("time"), "parents": len(h.get("parents", []))}
-            for h in session.history
-        ],
+        "history": [_lineage_entry(h) for h in session.history if isinstance(h, Mapping)],
+        "environment": _environment(loaded),
     }
     if session.model is not None:
         m = session.model
@@ -59,29 +90,77 @@ def summary(loaded: LoadedSession) -> dict[str, Any]:
     return out
 
 
-def render(info: dict[str, Any], session: Session) -> Any:
-    from rich.table import Table
+def _text(value: object, limit: int = 200) -> Any:
+    """A rich Text of ``value`` made printable: shown literally, never read as markup."""
+    from rich.text import Text
 
-    table = Table(title=f"{info['path']}", show_header=False, title_justify="left")
+    return Text(printable("-" if value is None else value, limit))
+
+
+def _counts(counts: Mapping[str, int]) -> str:
+    return ", ".join(f"{name} {count}" for name, count in counts.items())
+
+
+def _short(digest: object, length: int = 12) -> str:
+    text = str(digest or "")
+    return text[:length] + "…" if len(text) > length else text or "?"
+
+
+def render(info: dict[str, Any], session: Session) -> Any:
+    from rich.console import Group
+    from rich.table import Table
+    from rich.text import Text
+
+    table = Table(title=_text(info["path"]), show_header=False, title_justify="left")
     table.add_column("field", style="bold")
     table.add_column("value")
-    table.add_row("robot", info["robot"])
-    table.add_row("session", f"{info['session_id']} ({info['created_at']})")
-    table.add_row("sha256", info["sha256"][:16] + "…")
-    table.add_row("trajectories", f"{info['trajectories']} " + str(info["origins"] or ""))
-    table.add_row("rounds", str(info["rounds"]))
-    table.add_row(
-        "labels", f"{info['labels']} {info['label_sources'] or ''}; {info['unlabelled']} unlabelled"
-    )
+
+    def row(field: str, value: object, limit: int = 200) -> None:
+        table.add_row(field, _text(value, limit))
+
+    row("robot", info["robot"])
+    row("session", f"{info['session_id']} ({info['created_at']})")
+    row("sha256", _short(info["sha256"], 16))
+    origins = f" ({_counts(info['origins'])})" if info["origins"] else ""
+    row("trajectories", f"{info['trajectories']}{origins}")
+    row("rounds", info["rounds"])
+    sources = f" ({_counts(info['label_sources'])})" if info["label_sources"] else ""
+    row("labels", f"{info['labels']}{sources}; {info['unlabelled']} unlabelled")
     solver = info["solver"]
     if info["trajectories"]:
-        table.add_row("solver", f"{solver['success']} succeeded, {solver['failed']} failed")
+        row("solver", f"{solver['success']} succeeded, {solver['failed']} failed")
     if info["model"]:
         m = info["model"]
-        table.add_row(
-            "model", f"{m['method']} {m['networks']} trained on {m['labels']} labels, {m['sha256'][:12]}…"
+        networks = ", ".join(str(n) for n in m["networks"])
+        row(
+            "model", f"{m['method']} [{networks}] trained on {m['labels']} labels, {_short(m['sha256'])}", 400
         )
     if info["evaluation"]:
-        table.add_row("evaluation", str(info["evaluation"]))
-    table.add_row("history", " → ".join(h["command"] for h in info["history"]) or "-")
-    return table
+        row("evaluation", info["evaluation"], 400)
+    environment = info.get("environment")
+    if environment:
+        packages = environment.get("packages") or {}
+        versions = ", ".join(f"{name} {version or 'absent'}" for name, version in packages.items())
+        row("written by", f"Python {environment.get('python', '?')}; {versions}", 400)
+        row("git commit", environment.get("git_commit") or "- (not run from a git checkout)")
+    else:
+        row("written by", "- (not recorded)")
+    parts: list[Any] = [table]
+    history = info["history"]
+    if history:
+        lineage = Table(title=_text("lineage (oldest first)"), title_justify="left", show_lines=False)
+        for column in ("#", "command", "time", "command line", "parents (sha256, path)"):
+            lineage.add_column(column, justify="right" if column == "#" else "left")
+        for index, entry in enumerate(history, start=1):
+            parents = Text("\n").join(_text(f"{_short(p['sha256'])} {p['path']}") for p in entry["parents"])
+            lineage.add_row(
+                str(index),
+                _text(entry["command"]),
+                _text(entry["time"]),
+                _text(" ".join(str(a) for a in entry["argv"]) or "-", 400),
+                parents if entry["parents"] else _text("-"),
+            )
+        parts.append(lineage)
+    else:
+        table.add_row("lineage", _text("- (no command recorded)"))
+    return Group(*parts)

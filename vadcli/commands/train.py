@@ -66,7 +66,9 @@ def fit_network(
     *,
     progress: object | None = None,
 ) -> FitResult:
-    """Full-batch Adam on MSE (kind "vad": targets (N, 3)) or cost regression (kind "cost": (N,))."""
+    """Full-batch Adam on MSE (kind "vad": targets (N, 3)) or cost regression (kind "cost": (N,)).
+    ``progress`` (a ``ProgressTask``) advances by one per iteration run; the caller settles the bar
+    when training converges before the cap."""
     batch, mask = pad_features(features)
     y = torch.as_tensor(targets, dtype=torch.float64)
     optimiser = torch.optim.Adam(net.parameters(), lr=options.learning_rate)
@@ -89,8 +91,6 @@ def fit_network(
             if loss_value > last_check * (1.0 - options.tolerance):
                 break
             last_check = loss_value
-    if progress is not None:
-        progress.advance(options.iterations - iteration)  # type: ignore[attr-defined]
     return FitResult(net.weights(), iteration, loss_value, data_value, time.perf_counter() - start)
 
 
@@ -124,8 +124,14 @@ def run(sessions: Sequence[Session], options: TrainOptions, *, report: Reporter 
             costs = ((labels[chosen] - e) ** 2).mean(-1) if chosen else np.zeros(0)
             jobs.append((name, [features[i] for i in chosen], costs))
     per_network: dict[str, dict[str, float | int]] = {}
-    total_iterations = options.iterations * len(jobs)
-    with report.progress(f"training ({options.method}, {len(pairs)} labels)", total=total_iterations) as bar:
+    # The bar counts iterations run against the cap; when a network converges before the cap (or has
+    # no data), the iterations it will not run leave the total, so the bar ends full and the ETA is an
+    # upper bound over the networks still to train, never a run to a cap training does not reach.
+    cap = options.iterations
+    total_iterations = cap * len(jobs)
+    done = 0
+    description = f"training ({options.method}, {len(pairs)} labels; at most {cap} iterations per network)"
+    with report.progress(description, total=total_iterations) as bar:
         for index, (name, data_features, data_targets) in enumerate(jobs):
             with torch.random.fork_rng(devices=[]):
                 torch.manual_seed(child_seed(options.seed, "network-init", index))
@@ -133,9 +139,22 @@ def run(sessions: Sequence[Session], options: TrainOptions, *, report: Reporter 
             if len(data_features) == 0:
                 networks[name] = net.weights()
                 per_network[name] = {"labels": 0, "iterations": 0}
-                bar.advance(options.iterations)
+                total_iterations -= cap
+                bar.update(done if total_iterations else 1, total=max(total_iterations, 1))
                 continue
             result = fit_network(net, data_features, data_targets, options, progress=bar)
+            done += result.iterations
+            if result.iterations < cap:
+                total_iterations -= cap - result.iterations
+                bar.update(done, total=max(total_iterations, 1))
+                report.info(
+                    f"{name} network: converged at iteration {result.iterations} (cap {cap}), "
+                    f"loss {result.final_loss:.4g}"
+                )
+            else:
+                report.info(
+                    f"{name} network: stopped at the cap of {cap} iterations, loss {result.final_loss:.4g}"
+                )
             networks[name] = result.weights
             per_network[name] = {
                 "labels": len(data_features),

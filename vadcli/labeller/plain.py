@@ -97,20 +97,26 @@ class HasMotion(Protocol):
     def trajectory(self) -> Trajectory: ...
 
 
+_SENTENCE_MODEL_READY: list[bool] = []
+"""Non-empty once a sentence was mapped in this process (the model stays loaded)."""
+
+
 class MotionFiles:
-    """Writes each query's motion file in a background thread, one query ahead."""
+    """Writes each query's motion file in a background thread, one query ahead. Without a folder the
+    files go to a temporary one, removed when labelling ends (give --motion-dir to keep them)."""
 
     def __init__(self, kind: str, folder: str | Path | None) -> None:
         if kind not in MOTION_KINDS:
             raise InvalidInputError(f"motion display must be one of {', '.join(MOTION_KINDS)}, got {kind!r}")
         self.kind = kind
         self.folder = Path(folder) if folder is not None else None
+        self._temporary: Path | None = None
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="vad-motion")
         self._futures: dict[str, Future[Path]] = {}
 
     def _path(self, item: HasMotion, number: int) -> Path:
         if self.folder is None:
-            self.folder = Path(tempfile.mkdtemp(prefix="vad-label-"))
+            self.folder = self._temporary = Path(tempfile.mkdtemp(prefix="vad-label-"))
         self.folder.mkdir(parents=True, exist_ok=True)
         suffix = ".gif" if self.kind == "gif" else ".png"
         return self.folder / f"query-{number:03d}-{item.uid}{suffix}"
@@ -127,6 +133,11 @@ class MotionFiles:
 
     def close(self) -> None:
         self._pool.shutdown(wait=True, cancel_futures=True)
+        if self._temporary is not None:
+            import shutil
+
+            shutil.rmtree(self._temporary, ignore_errors=True)
+            self._temporary = None
 
 
 def run_plain(
@@ -266,11 +277,17 @@ def _answer(
         queue.accept(make_label(item.uid, numbers, labeller=store.labeller, source="human"))
         say(f"  saved {numbers} ({queue.labelled} of {queue.total})")
         return
+    from lexicon.text import single_word
+
+    if single_word(text) is None and not _SENTENCE_MODEL_READY:
+        say("  mapping the sentence… (the first one loads the sentence model: a few seconds)")
     try:
         mapped, backend = text_to_vad(text)
     except VadError as error:
         say(f"  {error}")
         return
+    if single_word(text) is None:
+        _SENTENCE_MODEL_READY.append(True)
     say(f"  {text!r} → {mapped}  [{backend}]")
     while True:
         reply = ask("  accept? Enter/y yes, n no, or V, A, D instead > ")

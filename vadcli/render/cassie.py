@@ -13,7 +13,8 @@ the footprints so far; right, the **side view** of the vertical plane through th
 (horizontal: distance along start -> goal; vertical: height), where lean and crouch show.
 
 ``export_csv`` writes the pelvis trajectory with a header; ``export_motion_csv`` writes the release's
-headerless 21-row ``motion.csv`` (anchor_cassie.md §5.3) for its Blender rig.
+headerless 21-row ``motion.csv``, the layout the Blender rig of the authors' public code reads
+(Sripathy et al., IROS 2022).
 """
 
 from __future__ import annotations
@@ -59,6 +60,8 @@ STEP_HEIGHT = 0.1
 """Apex of the swing foot's arc (m)."""
 TORSO = 0.35
 """Drawn length of the torso above the pelvis in the side view (m)."""
+HEADING = 0.25
+"""Drawn length of the heading tick ahead of the pelvis in the top view (m)."""
 
 PANEL_RGB = (255, 253, 248)
 GRID_RGB = (228, 222, 210)
@@ -215,17 +218,26 @@ class _View:
         return self.cx + self.scale * x, self.cy - self.scale * y
 
 
-def _top_bounds(trajectory: Trajectory) -> tuple[float, float, float, float]:
-    xs = [trajectory.states[:, 0].min(), trajectory.states[:, 0].max()]
-    ys = [trajectory.states[:, 1].min(), trajectory.states[:, 1].max()]
+def _top_bounds(trajectory: Trajectory, gait: Gait) -> tuple[float, float, float, float]:
+    """World (x0, x1, y0, y1) the top view must hold at every time: the path, every foot placement,
+    the legs (hips, knees, feet) and the heading tick at each knot and half-knot, the goal with its
+    tolerance circle and the cones with their keep-out circles, plus a margin for the markers that are
+    drawn in pixels (pelvis dot, goal cross)."""
+    points = [trajectory.states[:, :2], gait.placements, gait.start_right[None, :]]
+    knots = trajectory.times
+    for time_s in np.concatenate([knots, (knots[:-1] + knots[1:]) / 2]):
+        pose = gait.pose(float(time_s))
+        points += [pose.hips[:, :2], pose.knees[:, :2], pose.feet[:, :2]]
+    yaw = trajectory.states[:, 8]
+    points.append(trajectory.states[:, :2] + HEADING * np.stack([np.cos(yaw), np.sin(yaw)], axis=1))
     goal = _CASSIE.goal(trajectory.task)
-    for cx, cy in _CASSIE.cones(trajectory.task):
-        xs += [cx - CONE_RADIUS, cx + CONE_RADIUS]
-        ys += [cy - CONE_RADIUS, cy + CONE_RADIUS]
-    xs += [goal[0]]
-    ys += [goal[1]]
+    points += [goal[None, :] - GOAL_TOLERANCE, goal[None, :] + GOAL_TOLERANCE]
+    cones = _CASSIE.cones(trajectory.task)
+    points += [cones - CONE_RADIUS, cones + CONE_RADIUS]
+    every = np.vstack(points)
+    low, high = every.min(axis=0), every.max(axis=0)
     margin = 0.25
-    return min(xs) - margin, max(xs) + margin, min(ys) - margin, max(ys) + margin
+    return low[0] - margin, high[0] + margin, low[1] - margin, high[1] + margin
 
 
 def _draw_top(
@@ -274,7 +286,7 @@ def _draw_top(
     draw.line(hips, fill=PELVIS_RGB, width=max(2, round(4 * unit)))
     px, py = view.point(float(state[0]), float(state[1]))
     heading = view.point(
-        float(state[0] + 0.25 * math.cos(state[8])), float(state[1] + 0.25 * math.sin(state[8]))
+        float(state[0] + HEADING * math.cos(state[8])), float(state[1] + HEADING * math.sin(state[8]))
     )
     draw.line((px, py, *heading), fill=PELVIS_RGB, width=max(1, round(2 * unit)))
     r = 4 * unit
@@ -291,7 +303,7 @@ def _draw_side(
 ) -> None:
     goal = _CASSIE.goal(trajectory.task)
     direction = goal / max(float(np.linalg.norm(goal)), 1e-9)
-    along = trajectory.states[:, :2] @ direction
+    along = np.concatenate([trajectory.states[:, :2] @ direction, gait.placements @ direction])
     start = min(float(along.min()), 0.0) - 0.4
     end = max(float(along.max()), float(np.linalg.norm(goal))) + 0.4
     view = _View(box, (start, end, -0.05, 1.35))
@@ -346,7 +358,7 @@ def _draw_scene(
     draw = ImageDraw.Draw(image)
     band = max(16, round(size[1] * BAND_SHARE)) * SUPERSAMPLE
     t = float(np.clip(time_s, 0.0, trajectory.duration_s))
-    gait = _gait(trajectory)
+    gait, bounds = _gait(trajectory)
     pad = 4 * SUPERSAMPLE
     split = width // 2
     top_box = (pad, band + pad, split - pad, height - pad)
@@ -355,7 +367,7 @@ def _draw_scene(
         draw.rectangle(box, fill=PANEL_RGB, outline=GRID_RGB, width=max(1, round(unit)))
     inner = 6 * SUPERSAMPLE
     top_inner = (top_box[0] + inner, top_box[1] + inner, top_box[2] - inner, top_box[3] - inner)
-    _draw_top(draw, _View(top_inner, _top_bounds(trajectory)), trajectory, gait, t, unit)
+    _draw_top(draw, _View(top_inner, bounds), trajectory, gait, t, unit)
     side_inner = (side_box[0] + inner, side_box[1] + inner, side_box[2] - inner, side_box[3] - inner)
     _draw_side(draw, side_inner, trajectory, gait, t, unit)
     small = _font(max(8, round(9 * unit)))
@@ -371,18 +383,20 @@ def _draw_scene(
     return image.reduce(SUPERSAMPLE) if SUPERSAMPLE > 1 else image
 
 
-_GAITS: dict[int, tuple[Trajectory, Gait]] = {}
+_GAITS: dict[int, tuple[Trajectory, Gait, tuple[float, float, float, float]]] = {}
 
 
-def _gait(trajectory: Trajectory) -> Gait:
-    """The trajectory's Gait, memoised for the frames of one animation."""
+def _gait(trajectory: Trajectory) -> tuple[Gait, tuple[float, float, float, float]]:
+    """The trajectory's Gait and top-view bounds, memoised for the frames of one animation (one view
+    for every frame, so the picture does not zoom)."""
     cached = _GAITS.get(id(trajectory))
     if cached is not None and cached[0] is trajectory:
-        return cached[1]
+        return cached[1], cached[2]
     gait = Gait(trajectory)
+    bounds = _top_bounds(trajectory, gait)
     _GAITS.clear()
-    _GAITS[id(trajectory)] = (trajectory, gait)
-    return gait
+    _GAITS[id(trajectory)] = (trajectory, gait, bounds)
+    return gait, bounds
 
 
 # The module's interface (``draw_frame``, ``frames``, ``write_gif``, ``write_strip``), shared with every

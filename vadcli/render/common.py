@@ -63,7 +63,7 @@ def draw_caption_band(
     caption: str | None,
 ) -> None:
     """The band (``BAND_RGB``) across the top ``band`` px of a ``width`` px image: ``t = 1.23 s`` on the
-    right and ``caption`` on the left, cut with "…" where it would run into the time."""
+    right and ``caption`` on the left, shortened by ``fit_text`` where it would run into the time."""
     draw.rectangle((0, 0, width, band), fill=BAND_RGB)
     text_font = font(max(8, round(band * 0.55)))
     pad = band * 0.35
@@ -71,12 +71,36 @@ def draw_caption_band(
     label_width = draw.textlength(label, font=text_font)
     draw.text((width - pad - label_width, band / 2), label, fill=BAND_TEXT_RGB, font=text_font, anchor="lm")
     if caption:
-        room = width - 3 * pad - label_width
-        text, kept = caption, caption
-        while kept and draw.textlength(text, font=text_font) > room:
-            kept = kept[:-1]
-            text = kept + "…"
+        text = fit_text(draw, caption, width - 3 * pad - label_width, text_font)
         draw.text((pad, band / 2), text, fill=BAND_TEXT_RGB, font=text_font, anchor="lm")
+
+
+CAPTION_PARTS = " · "
+"""Separates the parts of a caption ("joy: target ... · simulated human reads ..."); a caption too wide
+for its band loses whole parts from the end before it is cut inside a part."""
+
+
+def fit_text(
+    draw: ImageDraw.ImageDraw,
+    text: str,
+    room: float,
+    text_font: ImageFont.FreeTypeFont | ImageFont.ImageFont,
+) -> str:
+    """``text`` as it fits in ``room`` px: whole; else its leading `` · ``-separated parts that fit;
+    else its first part cut with "…"."""
+    if draw.textlength(text, font=text_font) <= room:
+        return text
+    parts = text.split(CAPTION_PARTS)
+    for count in range(len(parts) - 1, 0, -1):
+        shorter = CAPTION_PARTS.join(parts[:count])
+        if draw.textlength(shorter, font=text_font) <= room:
+            return shorter
+    kept = parts[0]
+    cut = kept
+    while kept and draw.textlength(cut, font=text_font) > room:
+        kept = kept[:-1]
+        cut = kept + "…"
+    return cut
 
 
 def stack_frames(
@@ -88,7 +112,8 @@ def stack_frames(
     header_rgb: tuple[int, int, int],
     text_rgb: tuple[int, int, int],
 ) -> Image.Image:
-    """Frames of ``size`` stacked top to bottom under a caption header (none when caption is empty)."""
+    """Frames of ``size`` stacked top to bottom under a caption header (none when caption is empty; the
+    caption shortened by ``fit_text`` to the strip's width)."""
     width, height = size
     count = len(images)
     header = max(18, round(height * header_fraction)) if caption else 0
@@ -96,9 +121,9 @@ def stack_frames(
     if caption:
         draw = ImageDraw.Draw(strip)
         draw.rectangle((0, 0, width, header), fill=header_rgb)
-        draw.text(
-            (8, header / 2), caption, fill=text_rgb, font=font(max(8, round(header * 0.55))), anchor="lm"
-        )
+        header_font = font(max(8, round(header * 0.55)))
+        text = fit_text(draw, caption, width - 16, header_font)
+        draw.text((8, header / 2), text, fill=text_rgb, font=header_font, anchor="lm")
     for index, image in enumerate(images):
         strip.paste(image, (0, header + index * (height + STRIP_GAP)))
     return strip

@@ -49,19 +49,47 @@ BODY_CLEARANCE = 10.0
 """The body is drawn from this height (px) above the cart's base, so a crouch stays above the floor."""
 SLEEVE_LENGTH = 56.0
 DUST_RADIUS = 9.0
+VIEW_MARGIN = 12.0
+"""World px kept beyond the cart, arm or dust where they widen the view past the world's edges."""
+
+
+def view_range(trajectory: Trajectory) -> tuple[float, float]:
+    """World x range (px) a frame shows: the 1280 px world, widened where the cart, its arm or the dust
+    would leave it at any time (a cart may start anywhere in [-72, 1352] px, and its arm reaches
+    126 px beyond its centre). One range per trajectory, so an animation does not zoom."""
+    states = trajectory.states
+    times = trajectory.times
+    # Knots and three points inside each interval: the arm tip is not linear in the interpolated state.
+    fine = np.interp(
+        np.linspace(0.0, len(times) - 1.0, 4 * (len(times) - 1) + 1), np.arange(len(times)), times
+    )
+    x = np.interp(fine, times, states[:, 0])
+    theta = np.interp(fine, times, states[:, 1])
+    y = np.interp(fine, times, states[:, 2])
+    tips = np.array(
+        [tip_position(float(a), float(b), float(c))[0] for a, b, c in zip(x, theta, y, strict=True)]
+    )
+    dust_x = float(trajectory.task.params["dust_x"])
+    dust_reach = 2.0 * DUST_RADIUS
+    low = min(0.0, float(x.min()) - CART_WIDTH / 2.0, float(tips.min()), dust_x - dust_reach)
+    high = max(WORLD_WIDTH, float(x.max()) + CART_WIDTH / 2.0, float(tips.max()), dust_x + dust_reach)
+    margin = VIEW_MARGIN
+    return (low - margin if low < 0.0 else low), (high + margin if high > WORLD_WIDTH else high)
 
 
 class _Layout:
-    """World (px, y up) to image (px, y down) mapping for one frame size, at the supersampled scale."""
+    """World (px, y up) to image (px, y down) mapping for one frame size and world x range
+    (``view_range``), at the supersampled scale."""
 
-    def __init__(self, size: tuple[int, int]) -> None:
+    def __init__(self, size: tuple[int, int], x_range: tuple[float, float] = (0.0, WORLD_WIDTH)) -> None:
         width, height = size
         self.width, self.height = width * SUPERSAMPLE, height * SUPERSAMPLE
         self.band = max(16, round(height * BAND_SHARE)) * SUPERSAMPLE
         ground = max(8, round(height * 0.08)) * SUPERSAMPLE
         self.floor = self.height - ground
-        self.scale = min(self.width / WORLD_WIDTH, (self.floor - self.band) / VIEW_HEIGHT)
-        self.left = (self.width - WORLD_WIDTH * self.scale) / 2.0
+        x0, x1 = x_range
+        self.scale = min(self.width / (x1 - x0), (self.floor - self.band) / VIEW_HEIGHT)
+        self.left = (self.width - (x1 - x0) * self.scale) / 2.0 - x0 * self.scale
 
     def point(self, x: float, y: float) -> tuple[float, float]:
         return self.left + self.scale * x, self.floor - self.scale * y
@@ -73,7 +101,7 @@ class _Layout:
 def _draw_scene(
     trajectory: Trajectory, time_s: float, caption: str | None, size: tuple[int, int]
 ) -> Image.Image:
-    layout = _Layout(size)
+    layout = _Layout(size, _view_range(trajectory))
     image = Image.new("RGB", (layout.width, layout.height), BACKGROUND_RGB)
     draw = ImageDraw.Draw(image)
     s = layout.scale
@@ -153,6 +181,20 @@ def _draw_scene(
 
     draw_caption_band(draw, layout.width, layout.band, t, caption)
     return image.reduce(SUPERSAMPLE) if SUPERSAMPLE > 1 else image
+
+
+_RANGES: dict[int, tuple[Trajectory, tuple[float, float]]] = {}
+
+
+def _view_range(trajectory: Trajectory) -> tuple[float, float]:
+    """``view_range``, memoised for the frames of one animation."""
+    cached = _RANGES.get(id(trajectory))
+    if cached is not None and cached[0] is trajectory:
+        return cached[1]
+    found = view_range(trajectory)
+    _RANGES.clear()
+    _RANGES[id(trajectory)] = (trajectory, found)
+    return found
 
 
 # The module's interface (``draw_frame``, ``frames``, ``write_gif``, ``write_strip``), shared with every
