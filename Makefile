@@ -3,6 +3,7 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+DEV_STAMP := $(VENV)/.installed-dev
 export PYTHONDONTWRITEBYTECODE := 1
 
 .PHONY: install demo test test-all lint format bench default-models clean
@@ -15,31 +16,36 @@ $(STAMP): pyproject.toml setup.py requirements.lock robots/vacuumbot/_rollout.c
 	$(BIN)/python -m pip install -q --no-deps -e .
 	touch $(STAMP)
 
+# Tests, lint and benchmarks also need the development tools (not installed by make install / demo).
+$(DEV_STAMP): $(STAMP) requirements-dev.lock
+	$(BIN)/python -m pip install -q -r requirements.lock -r requirements-dev.lock
+	touch $(DEV_STAMP)
+
 install: $(STAMP)
 
 demo: $(STAMP)
 	$(BIN)/vad demo --out demo-output
 
 # Under CI (CI=true) the slow end-to-end tests run too; locally `make test` stays fast.
-test: $(STAMP)
+test: $(DEV_STAMP)
 	$(BIN)/python -m pytest -q $(if $(CI),-m "",)
 
-test-all: $(STAMP)
+test-all: $(DEV_STAMP)
 	$(BIN)/python -m pytest -q -m ""
 
-lint: $(STAMP)
+lint: $(DEV_STAMP)
 	$(BIN)/ruff check vadcli robots lexicon tests benchmarks setup.py
 	$(BIN)/ruff format --check vadcli robots lexicon tests benchmarks setup.py
 	$(BIN)/mypy
 
-format: $(STAMP)
+format: $(DEV_STAMP)
 	$(BIN)/ruff format vadcli robots lexicon tests benchmarks
 	$(BIN)/ruff check --fix vadcli robots lexicon tests benchmarks
 
 default-models: $(STAMP)
 	$(BIN)/python -m vadcli.default_models --robot vacuumbot --robot cassie
 
-bench: $(STAMP)
+bench: $(DEV_STAMP)
 	$(BIN)/python -m benchmarks.run
 
 clean:

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from vadcli import __version__, defaults
+from vadcli import defaults
 from vadcli.cli_common import (
     Alpha,
     AsJson,
@@ -48,9 +48,14 @@ app = typer.Typer(
     help="Teach robots expressive functional motion in Valence-Arousal-Dominance space.",
     no_args_is_help=True,
     pretty_exceptions_enable=False,
-    add_completion=False,
+    add_completion=True,
     rich_markup_mode=None,
 )
+
+
+def _examples(*lines: str) -> str:
+    """A command's help epilog: example command lines, printed as they are (click's \\b)."""
+    return "Examples:\n\n\b\n" + "\n".join(f"  {line}" for line in lines)
 
 
 def _print_version(value: bool) -> None:
@@ -72,7 +77,13 @@ def _root(
 
 
 # ----------------------------------------------------------------------------------------- query
-@app.command()
+@app.command(
+    epilog=_examples(
+        "vad query --batch 20 --seed 1 -o q1.h5",
+        "vad query --model m1.h5 --labels l1.h5 --batch 20 -o q2.h5",
+        "vad query --robot cassie --batch 3 -o qc.h5",
+    )
+)
 def query(
     output: Output,
     robot: Annotated[
@@ -166,7 +177,13 @@ def _summarise_trajectories(session: Session, report: RichReporter, as_json: boo
 
 
 # ----------------------------------------------------------------------------------------- label
-@app.command()
+@app.command(
+    epilog=_examples(
+        "vad label q1.h5 -o l1.h5                 # you, in the terminal",
+        "vad label --simulated q1.h5 -o l1.h5",
+        "vad label q1.h5 --from-csv answers.csv -o l1.h5",
+    )
+)
 def label(
     session_file: Annotated[str, typer.Argument(help="Session with queries ('-' for stdin).")],
     output: Output,
@@ -254,7 +271,12 @@ def _text_to_vad_or_none() -> Any:
 
 
 # ----------------------------------------------------------------------------------------- train
-@app.command()
+@app.command(
+    epilog=_examples(
+        "vad train l1.h5 l2.h5 -o m2.h5",
+        "vad train l1.h5 --method sep --emotions 6 -o sep.h5",
+    )
+)
 def train(
     label_files: Annotated[list[str], typer.Argument(help="Label files (any number; '-' for stdin).")],
     output: Output,
@@ -300,7 +322,12 @@ def train(
 
 
 # -------------------------------------------------------------------------------------- generate
-@app.command()
+@app.command(
+    epilog=_examples(
+        "vad generate --model m2.h5 --emotion joy -o joy.h5 --gif joy.gif",
+        "vad generate --model m2.h5 --vad -0.8,-0.6,-0.9 --start 100 --dust 700 -o sad.csv",
+    )
+)
 def generate(
     model: Annotated[str, typer.Option(help="Model file from `vad train`.")],
     output: Output,
@@ -364,7 +391,12 @@ def _export_pictures(session: Session, gif: Path | None, png: Path | None, capti
 
 
 # ------------------------------------------------------------------------------------------ info
-@app.command()
+@app.command(
+    epilog=_examples(
+        "vad info q1.h5",
+        "vad info m2.h5 --json",
+    )
+)
 def info(
     session_file: Annotated[str, typer.Argument(help="Any vad session file ('-' for stdin).")],
     as_json: AsJson = False,
@@ -383,9 +415,15 @@ def info(
 
 
 # ----------------------------------------------------------------------------------------- demo
-@app.command()
+@app.command(
+    epilog=_examples(
+        "vad demo -o demo-output",
+    )
+)
 def demo(
-    out: Annotated[Path, typer.Option(help="Folder for the demo's files.")] = Path("demo-output"),
+    out: Annotated[Path, typer.Option("--out", "-o", help="Folder for the demo's files.")] = Path(
+        "demo-output"
+    ),
     rounds: Annotated[int, typer.Option(help="Teaching rounds.")] = 4,
     batch: Annotated[int, typer.Option(help="Queries per round.")] = 20,
     seed: Seed = 0,
@@ -417,7 +455,13 @@ def decode_error() -> Exception:
     return InvalidInputError("TEXT is not UTF-8 (the shell passed undecodable bytes)")
 
 
-@app.command("vad")
+@app.command(
+    "vad",
+    epilog=_examples(
+        "vad vad furious",
+        'vad vad "Great weather today!" --json',
+    ),
+)
 def vad_command(
     text: Annotated[str, typer.Argument(help="A word or a sentence ('-' reads stdin).")],
     lexicon: Annotated[str | None, typer.Option(help="Lexicon for single words.")] = None,
@@ -438,7 +482,12 @@ def vad_command(
     )
 
 
-@app.command()
+@app.command(
+    epilog=_examples(
+        'vad say "Great weather today!" -o weather.gif -o weather.h5',
+        'vad say "I am so tired" --robot cassie -o tired.csv',
+    )
+)
 def say(
     text: Annotated[str, typer.Argument(help="What the motion should express ('-' reads stdin).")],
     output: Annotated[
@@ -523,7 +572,12 @@ def say(
         report.info("[dim]nothing written: add -o FILE (.h5, .csv, .json, .gif, .png, .mp4) to keep it[/dim]")
 
 
-@app.command()
+@app.command(
+    epilog=_examples(
+        "vad robots",
+        "vad robots --json",
+    )
+)
 def robots(as_json: AsJson = False) -> None:
     """List the registered robots (built in and installed): planner, task options, what they are."""
     from vadcli.registry import entry_for, robot_names
@@ -556,8 +610,8 @@ def robots(as_json: AsJson = False) -> None:
 
 @app.command()
 def version() -> None:
-    """Print vad's version."""
-    sys.stdout.write(f"vad {__version__}\n")
+    """Print vad's version (the same line as ``vad --version``)."""
+    _print_version(True)
 
 
 def _mount_sub_apps() -> None:

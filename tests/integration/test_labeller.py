@@ -846,3 +846,44 @@ def test_human_evaluation_in_plain_mode_through_score(tmp_path: Path) -> None:
     qualities = {record.emotion: record.quality for record in result.records}
     assert qualities == {"sadness": 7.0, "joy": 1.0}  # 1 means "clearly sadness": right for sadness only
     assert all(record.choices[0] == record.offered[0] for record in result.records)
+
+
+def test_the_help_overlay_fits_a_small_terminal_and_scrolls_to_its_last_line(
+    queries: Path, tmp_path: Path
+) -> None:
+    pytest.importorskip("textual")
+    from textual.containers import VerticalScroll
+
+    from vadcli.labeller.app import LabellerApp
+    from vadcli.labeller.widgets import HelpScreen
+
+    store = LabelStore.open(queries, tmp_path / "o.h5", labeller="ann")
+    store.save_in_background()
+    app = LabellerApp(LabelQueue(store), robot="vacuumbot", text_to_vad=fake_text_to_vad)
+    seen: dict[str, object] = {}
+
+    async def main() -> None:
+        async with app.run_test(size=(80, 24)) as pilot:
+            await pilot.press("question_mark")
+            await pilot.pause(0.1)
+            screen = app.screen
+            assert isinstance(screen, HelpScreen)
+            box = screen.query_one(VerticalScroll)
+            seen["region"] = box.region
+            seen["lines"] = len(screen.text.splitlines())
+            await pilot.press("end")
+            await pilot.pause(0.1)
+            seen["scrolled"] = (box.scroll_y, box.max_scroll_y)
+            await pilot.press("x")  # any other key closes it
+            await pilot.pause(0.1)
+            seen["closed"] = not isinstance(app.screen, HelpScreen)
+            await pilot.press("q")
+
+    asyncio.run(main())
+    store.close()
+    region = seen["region"]
+    assert region.y >= 0 and region.bottom <= 24 and region.right <= 80, region  # type: ignore[attr-defined]
+    scroll_y, max_scroll_y = seen["scrolled"]  # type: ignore[misc]
+    assert int(seen["lines"]) + 2 > 24 - 2 or max_scroll_y == 0  # type: ignore[call-overload]
+    assert scroll_y == max_scroll_y
+    assert seen["closed"]

@@ -15,6 +15,7 @@ from rich.text import Text
 from textual import events
 from textual.app import App, ComposeResult
 from textual.binding import Binding, BindingType
+from textual.containers import VerticalScroll
 from textual.css.scalar import Scalar
 from textual.message import Message
 from textual.reactive import reactive
@@ -266,23 +267,39 @@ class VadSlider(Widget, can_focus=True):
 
 
 class HelpScreen(ModalScreen[None]):
-    """Keys and what they do; any key closes it."""
+    """Keys and what they do, in a box that fits the terminal (arrows and page keys scroll a long text
+    on a small terminal); any other key, or a click, closes it."""
 
     DEFAULT_CSS = """
     HelpScreen { align: center middle; }
-    HelpScreen > Static { width: auto; max-width: 108; height: auto; padding: 1 3;
-                          background: $panel; }
+    HelpScreen > VerticalScroll { width: auto; max-width: 100%; height: auto; max-height: 100%;
+                                  padding: 0 1; background: $panel; }
+    HelpScreen > VerticalScroll > Static { width: auto; max-width: 104; padding: 1 1; }
     """
+    SCROLL_KEYS = ("up", "down", "pageup", "pagedown", "home", "end")
 
     def __init__(self, text: str) -> None:
         super().__init__()
         self.text = text
 
     def compose(self) -> ComposeResult:
-        yield Static(self.text)
+        with VerticalScroll():
+            yield Static(self.text)
 
     def on_key(self, event: events.Key) -> None:
         event.stop()
+        box = self.query_one(VerticalScroll)
+        actions = {
+            "up": box.scroll_up,
+            "down": box.scroll_down,
+            "pageup": box.scroll_page_up,
+            "pagedown": box.scroll_page_down,
+            "home": box.scroll_home,
+            "end": box.scroll_end,
+        }
+        if event.key in actions:
+            actions[event.key](animate=False)
+            return
         self.dismiss()
 
     def on_click(self) -> None:
