@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
+
+import typer
 
 from robots.vacuumbot import VacuumBot
 from vadcli.commands import label, query, train
@@ -24,6 +27,13 @@ def vad(
     return subprocess.run(
         [sys.executable, "-m", "vadcli", *args], input=stdin, capture_output=True, cwd=cwd, timeout=300
     )
+
+
+def mounted(register: Callable[[typer.Typer], None]) -> typer.Typer:
+    """A throwaway typer app holding the commands a CLI module's ``register`` adds."""
+    application = typer.Typer(pretty_exceptions_enable=False, add_completion=False)
+    register(application)
+    return application
 
 
 def one_line_error(result: subprocess.CompletedProcess[bytes], *fragments: str) -> str:

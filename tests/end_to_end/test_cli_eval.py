@@ -11,6 +11,7 @@ import pytest
 import typer
 from typer.testing import CliRunner
 
+from tests.helpers import mounted
 from vadcli.cli_eval import register
 from vadcli.errors import InvalidOptionError, OutputError, PreconditionError, SessionFileError
 from vadcli.model.records import untrained_model
@@ -42,9 +43,7 @@ TINY_SWEEP = [
 
 @pytest.fixture(scope="module")
 def app() -> typer.Typer:
-    application = typer.Typer(pretty_exceptions_enable=False, add_completion=False)
-    register(application)
-    return application
+    return mounted(register)
 
 
 @pytest.fixture(scope="module")

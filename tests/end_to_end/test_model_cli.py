@@ -12,7 +12,7 @@ import pytest
 import typer
 from typer.testing import CliRunner
 
-from tests.helpers import REPOSITORY, teach
+from tests.helpers import REPOSITORY, mounted, teach
 from vadcli.cli_model import register
 from vadcli.commands.labels import read_rows
 from vadcli.errors import InvalidOptionError, PreconditionError
@@ -24,9 +24,7 @@ from vadcli.session.model import Session
 
 @pytest.fixture(scope="module")
 def app() -> typer.Typer:
-    application = typer.Typer(pretty_exceptions_enable=False, add_completion=False)
-    register(application)
-    return application
+    return mounted(register)
 
 
 @pytest.fixture(scope="module")

@@ -570,7 +570,7 @@ BAD_FILES: list[tuple[Callable[[h5py.File], None], str]] = [
         r"@emotions: expected one value",
     ),
     (lambda f: f[RUN_GROUP].__delitem__(S.PER_EMOTION), r"ours__n2__s0: missing group 'per_emotion'"),
-    (_soft_link_top2, r"ours__n2__s0/top2: a link, not stored in this file"),
+    (_soft_link_top2, r"ours__n2__s0/top2: a soft link"),
     (lambda f: f[S.RUNS].move("ours__n2__s0", "ours__n2__s9"), r"ours__n2__s9: holds run 'ours/n2/s0'"),
 ]
 
