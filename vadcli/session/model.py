@@ -15,7 +15,7 @@ import uuid
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
-from typing import Any, Self, TypeVar
+from typing import Any, ClassVar, Self, TypeVar
 
 import numpy as np
 
@@ -383,11 +383,13 @@ def _dump(value: Any) -> Any:
 
 
 def record_as_dict(record: Any) -> dict[str, Any]:
-    """A record as plain JSON data (lists and dicts); optional fields that are None are left out."""
+    """A record as plain JSON data (lists and dicts); optional fields that are None are left out, unless
+    the record keeps every field (``KEEP_NONE``, e.g. an evaluation's answers: every record the same keys)."""
     out = {}
+    keep_none = bool(getattr(type(record), "KEEP_NONE", False))
     for spec in dataclasses.fields(record):
         value = getattr(record, spec.name)
-        if value is None and spec.default is None:
+        if value is None and spec.default is None and not keep_none:
             continue
         out[spec.name] = _dump(value)
     return out
@@ -409,6 +411,8 @@ class _JsonRecord:
 class AnswerRecord(_JsonRecord):
     """One evaluation trajectory: everything asked about it and every answer, for audit (the records of
     ``vadcli.evaluation`` and of experiment results)."""
+
+    KEEP_NONE: ClassVar[bool] = True
 
     index: int
     uid: str
