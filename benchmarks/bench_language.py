@@ -11,13 +11,17 @@ size of the shipped artefacts.
   written), and for the breakdown ``vad vad "Great weather today!"`` (the same without the motion) and
   ``vad --version`` (interpreter start and the CLI's imports).
 * **warm**: ``vadcli.commands.say.run`` in this process after a first call (1 torch thread).
+* **before/after** (``--baseline DIR``, a copy of the code before a change): the cold commands once
+  with this tree and once with ``PYTHONPATH=DIR``, interleaved run by run so that both see the same
+  machine load; the 1-minute load average is printed before and after.
 
-``python -m benchmarks.bench_language [--repeats N]``
+``python -m benchmarks.bench_language [--repeats N] [--baseline DIR]``
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import subprocess
 import sys
@@ -79,15 +83,49 @@ def _stats(values: list[float]) -> dict[str, float]:
     }
 
 
-def _cold(args: list[str], repeats: int) -> list[float]:
+def _cold(args: list[str], repeats: int, code: Path | None = None) -> list[float]:
+    """Wall time of ``args`` in a new process, ``repeats`` times; with ``code``, run that copy of vad."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    if code is not None:
+        env["PYTHONPATH"] = str(code)
     times = []
     for _ in range(repeats):
         start = time.perf_counter()
-        done = subprocess.run(args, capture_output=True, text=True, check=False)
+        done = subprocess.run(args, capture_output=True, text=True, check=False, env=env)
         times.append(time.perf_counter() - start)
         if done.returncode != 0:
             raise RuntimeError(f"{' '.join(args)} failed: {done.stderr.strip()[-300:]}")
     return times
+
+
+COLD_COMMANDS = {
+    "say": ["say", SENTENCE, "-q", "-o"],
+    "vad": ["vad", SENTENCE],
+    "version": ["--version"],
+}
+"""The cold commands compared by ``--baseline`` (``say`` gets an output path appended)."""
+
+
+def compare_cold(baseline: Path, repeats: int) -> dict[str, Any]:
+    """Cold commands with this tree and with ``baseline``, interleaved: (this, baseline) per repeat."""
+    vad = _vad_command()
+    times: dict[str, dict[str, list[float]]] = {name: {"this": [], "baseline": []} for name in COLD_COMMANDS}
+    load_before = os.getloadavg()[0]
+    with tempfile.TemporaryDirectory() as folder:
+        out = Path(folder) / "out.h5"
+        for _ in range(repeats):
+            for name, args in COLD_COMMANDS.items():
+                command = [vad, *args, str(out)] if name == "say" else [vad, *args]
+                for which, code in (("this", None), ("baseline", baseline)):
+                    out.unlink(missing_ok=True)
+                    times[name][which] += _cold(command, 1, code)
+    stats = {name: {which: _stats(values) for which, values in pair.items()} for name, pair in times.items()}
+    return {
+        "cold": stats,
+        "load_before": load_before,
+        "load_after": os.getloadavg()[0],
+        "baseline": str(baseline),
+    }
 
 
 def run(repeats: int) -> dict[str, Any]:
@@ -163,12 +201,42 @@ def print_tables(results: dict[str, Any], repeats: int) -> None:
     console.print("shipped artefacts: " + ", ".join(f"{name} {size:,} bytes" for name, size in sizes.items()))
 
 
+def print_comparison(results: dict[str, Any], repeats: int) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    console = Console(width=150)
+    table = Table(
+        title=f"Cold starts, this tree vs {results['baseline']} (interleaved, {repeats} runs each; "
+        f"load {results['load_before']:.2f} -> {results['load_after']:.2f})"
+    )
+    for column in ("command", "median", "p90", "baseline median", "baseline p90", "saved"):
+        table.add_column(column, justify="right")
+    for name, pair in results["cold"].items():
+        this, base = pair["this"], pair["baseline"]
+        table.add_row(
+            f"vad {' '.join(COLD_COMMANDS[name])}".replace(" -o", " -o out.h5"),
+            f"{this['median']:.2f} s",
+            f"{this['p90']:.2f} s",
+            f"{base['median']:.2f} s",
+            f"{base['p90']:.2f} s",
+            f"{base['median'] - this['median']:.2f} s",
+        )
+    console.print(table)
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument(
+        "--baseline", type=Path, default=None, help="a copy of the code before a change: time it interleaved"
+    )
     args, _ = parser.parse_known_args(argv)
+    if args.baseline is not None:
+        print_comparison(compare_cold(args.baseline, args.repeats), args.repeats)
+        return
     print_tables(run(args.repeats), args.repeats)
 
 

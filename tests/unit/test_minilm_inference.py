@@ -1,0 +1,120 @@
+"""The plain-torch MiniLM (lexicon/minilm.py, what `vad vad` and `vad say` run) against transformers'
+BertModel (what training runs): same word pieces, same predictions, and no transformers import."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lexicon.sentence import ARTEFACT_PATH, SentenceModel, build_sentence_model, minilm_dir
+from tests.helpers import REPOSITORY
+from vadcli.errors import PreconditionError
+
+EMOBANK = REPOSITORY.parent / "shared" / "data" / "emobank" / "emobank.csv"
+EDGE_CASES = [
+    "a",
+    ".",
+    "?!",
+    "😀",
+    "Great weather today! 🌞🌧️👍🏽",
+    "Café naïve résumé, Zürich — “quoted” ‘text’…",
+    "日本語のテキストです",
+    "Ελληνικά και русский текст",
+    "\u200bzero\u00a0width and no-break spaces",
+    "tabs\tand\nnew lines",
+    "happy " * 300,  # 302 word pieces: cut to 256
+    "x" * 2000,  # one very long word: a single [UNK]-free run of pieces
+    "I feel great. " * 80,  # 322 word pieces
+]
+
+
+@pytest.fixture(scope="module")
+def models() -> tuple[SentenceModel, SentenceModel]:
+    pytest.importorskip("transformers")
+    plain = build_sentence_model(ARTEFACT_PATH)
+    reference = build_sentence_model(ARTEFACT_PATH, implementation="transformers")
+    return plain, reference
+
+
+def _emobank_test() -> list[str]:
+    if not EMOBANK.is_file():
+        pytest.skip(f"EmoBank not at {EMOBANK}")
+    from lexicon.sentence_train import read_emobank
+
+    data = read_emobank(EMOBANK)
+    return [data.texts[i] for i in data.indices("test")]
+
+
+def test_the_edge_cases_reach_truncation(models: tuple[SentenceModel, SentenceModel]) -> None:
+    plain, _ = models
+    assert plain.max_tokens == 256
+    truncated = plain.truncated(EDGE_CASES)
+    assert truncated[EDGE_CASES.index("happy " * 300)] and truncated[-1] and not truncated[0]
+
+
+@pytest.mark.parametrize("texts", ["edge", "emobank-test"])
+def test_both_tokenizers_give_the_same_word_pieces(
+    models: tuple[SentenceModel, SentenceModel], texts: str
+) -> None:
+    plain, reference = models
+    given = EDGE_CASES if texts == "edge" else _emobank_test()
+    for max_tokens in (None, plain.max_tokens, 8):
+        ids = plain._tokenizer.token_ids(given, max_tokens)
+        assert ids == reference._tokenizer.token_ids(given, max_tokens)
+        assert all(row[0] == 101 and row[-1] == 102 for row in ids)  # [CLS] ... [SEP]
+        if max_tokens is not None:
+            assert max(len(row) for row in ids) <= max_tokens
+
+
+@pytest.mark.parametrize("texts", ["edge", "emobank-test"])
+def test_plain_torch_predicts_what_transformers_predicts(
+    models: tuple[SentenceModel, SentenceModel], texts: str
+) -> None:
+    plain, reference = models
+    given = EDGE_CASES if texts == "edge" else _emobank_test()
+    # padded batches (all of EmoBank test), and single texts (no mask; the first 100, for time)
+    for batch_size, subset in ((32, given), (1, given[:100])):
+        ours = plain.predict_z(subset, batch_size=batch_size)
+        theirs = reference.predict_z(subset, batch_size=batch_size)
+        assert np.abs(ours - theirs).max() <= 1e-5
+        # Today they agree bit for bit; the 1e-5 above is the contract, this the observation.
+        np.testing.assert_array_equal(ours, theirs)
+    assert plain.predict_one(given[0]) == reference.predict_one(given[0])
+
+
+def test_both_merge_the_adapter_into_the_same_weights(models: tuple[SentenceModel, SentenceModel]) -> None:
+    plain, reference = models
+    for layer in (0, 5):
+        for path in ("attention.self.query", "output.dense"):
+            ours = plain._encoder.linear_weight(layer, path)
+            theirs = reference._encoder.linear_weight(layer, path)
+            assert ours.dtype == theirs.dtype and bool((ours == theirs).all())
+
+
+def test_text_to_vad_does_not_import_transformers() -> None:
+    code = (
+        "from lexicon.text import text_to_vad; r = text_to_vad('Great weather today!'); "
+        "import sys, json; print(json.dumps([r.source, 'transformers' in sys.modules]))"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code], cwd=REPOSITORY, capture_output=True, text=True, check=False, timeout=120
+    )
+    assert done.returncode == 0, done.stderr[-500:]
+    assert json.loads(done.stdout.strip().splitlines()[-1]) == ["sentence-model", False]
+
+
+def test_an_encoder_config_it_does_not_implement_is_refused(tmp_path: Path) -> None:
+    from lexicon.minilm import BertShape
+
+    config = json.loads((minilm_dir() / "config.json").read_text(encoding="utf-8"))
+    assert BertShape.from_config(minilm_dir() / "config.json").head_size == 32
+    (tmp_path / "config.json").write_text(json.dumps(config | {"hidden_act": "relu"}), encoding="utf-8")
+    with pytest.raises(PreconditionError, match="gelu"):
+        BertShape.from_config(tmp_path / "config.json")
+    with pytest.raises(PreconditionError, match="unknown encoder implementation"):
+        build_sentence_model(ARTEFACT_PATH, implementation="onnx")  # type: ignore[arg-type]
