@@ -117,3 +117,25 @@ def test_a_trajectory_does_not_depend_on_the_rest_of_its_batch() -> None:
     alone = plan(robot, batch[:1], terms[:1], options)
     np.testing.assert_allclose(together[0].states, alone[0].states, atol=1e-8)
     assert together[0].meta["chosen_start"] == alone[0].meta["chosen_start"]
+
+
+def test_the_planners_adam_is_torch_adam_bit_for_bit() -> None:
+    from vadcli.optim.shooting import _Adam
+
+    generator = torch.Generator().manual_seed(3)
+    start = [
+        torch.randn(4, 7, 3, generator=generator, dtype=torch.float64),
+        torch.randn(4, dtype=torch.float64),
+    ]
+    ours = [t.clone().requires_grad_(True) for t in start]
+    theirs = [t.clone().requires_grad_(True) for t in start]
+    mine = _Adam([(ours[0], 0.01), (ours[1], 0.05)])
+    reference = torch.optim.Adam([{"params": [theirs[0]], "lr": 0.01}, {"params": [theirs[1]], "lr": 0.05}])
+    for step in range(60):
+        for params, optimiser in ((ours, mine), (theirs, reference)):
+            optimiser.zero_grad()
+            loss = (params[0].sin() * (1 + step) ** 0.5).square().sum() + (params[1] ** 3).sum()
+            loss.backward()
+            optimiser.step()
+        for a, b in zip(ours, theirs, strict=True):
+            assert torch.equal(a, b), step

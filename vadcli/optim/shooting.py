@@ -403,6 +403,44 @@ def _default_rollout(robot: TorchRobot) -> tuple[Callable[..., torch.Tensor], Ca
     return rollout, probe_factory
 
 
+class _Adam:
+    """Adam (Kingma & Ba) for a few tensors, step for step the arithmetic of ``torch.optim.Adam`` on CPU
+    (its single-tensor path: betas 0.9 / 0.999, eps 1e-8, no weight decay), without going through
+    ``torch.optim``, whose first use imports ``torch._dynamo`` (about a second of every cold command).
+    A test holds the two equal bit for bit."""
+
+    def __init__(
+        self, parameters: Sequence[tuple[torch.Tensor, float]], betas: tuple[float, float] = (0.9, 0.999)
+    ) -> None:
+        self.parameters = [(tensor, float(lr)) for tensor, lr in parameters]
+        self.beta1, self.beta2 = betas
+        self.eps = 1e-8
+        self.moments = [(torch.zeros_like(t), torch.zeros_like(t)) for t, _ in self.parameters]
+        self.steps = [0.0 for _ in self.parameters]
+
+    def zero_grad(self) -> None:
+        for tensor, _ in self.parameters:
+            tensor.grad = None
+
+    @torch.no_grad()
+    def step(self) -> None:
+        beta1, beta2 = self.beta1, self.beta2
+        for index, ((tensor, lr), (mean, square)) in enumerate(
+            zip(self.parameters, self.moments, strict=True)
+        ):
+            grad = tensor.grad
+            if grad is None:
+                continue
+            self.steps[index] += 1.0
+            step = self.steps[index]
+            mean.lerp_(grad, 1 - beta1)
+            square.mul_(beta2).addcmul_(grad, grad, value=1 - beta2)
+            bias_correction1 = 1 - beta1**step
+            bias_correction2 = 1 - beta2**step
+            denominator = (square.sqrt() / bias_correction2**0.5).add_(self.eps)
+            tensor.addcdiv_(mean, denominator, value=-(lr / bias_correction1))
+
+
 def _optimise(
     batch: _Batch,
     controls: torch.Tensor,
@@ -424,12 +462,7 @@ def _optimise(
     size = controls.shape[0]
     variables = (controls / batch.scale(batch.dt(logit))).clone().requires_grad_(True)
     ell = logit.clone().requires_grad_(True)
-    optimiser = torch.optim.Adam(
-        [
-            {"params": [variables], "lr": options.learning_rate},
-            {"params": [ell], "lr": options.dt_learning_rate},
-        ]
-    )
+    optimiser = _Adam([(variables, options.learning_rate), (ell, options.dt_learning_rate)])
     best = torch.full((size,), math.inf, dtype=torch.float64)
     best_g = torch.full((size,), math.inf, dtype=torch.float64)
     found = torch.zeros(size, dtype=torch.bool)
