@@ -228,7 +228,9 @@ def test_app_sliders_phrase_undo_quit_then_resume(queries: Path, tmp_path: Path)
     assert close(labels[1].vad, HAPPY) and labels[1].source == "language"
     assert labels[1].text == "a happy" and labels[1].text_backend == "test-map"
     assert all(label.labeller == "ann" for label in labels)
-    assert app.transitions_ms and max(app.transitions_ms[1:]) < 1000.0
+    # One recorded transition per query shown (the first, three answers forward, one undo back); how
+    # fast they are is measured by `make bench` (benchmarks/bench_labeller.py), not asserted here.
+    assert len(app.transitions_ms) == 5 and all(t >= 0.0 for t in app.transitions_ms)
 
     # Run the same thing again: it resumes at query 3.
     store = LabelStore.open(queries, out, labeller="ann", mode="app")
