@@ -244,16 +244,21 @@ def _attr_str(obj: h5py.HLObject, name: str, where: str, default: str | None = N
     if default is not None and name not in obj.attrs:
         return default
     value = _attr(obj, name, where)
-    if isinstance(value, bytes):
+    return _text(value, f"{where}@{name}", f"a string, got {type(value).__name__}")
+
+
+def _text(raw: Any, where: str, expected: str) -> str:
+    """``raw`` (str or UTF-8 bytes) as text of at most MAX_JSON_CHARS characters; else one line."""
+    if isinstance(raw, bytes):
         try:
-            value = value.decode("utf-8")
+            raw = raw.decode("utf-8")
         except UnicodeDecodeError:
-            raise SessionFileError(f"{where}@{name}: not UTF-8 text") from None
-    if not isinstance(value, str):
-        raise SessionFileError(f"{where}@{name}: expected a string, got {type(value).__name__}")
-    if len(value) > MAX_JSON_CHARS:
-        raise SessionFileError(f"{where}@{name}: longer than {MAX_JSON_CHARS} characters")
-    return value
+            raise SessionFileError(f"{where}: not UTF-8 text") from None
+    if not isinstance(raw, str):
+        raise SessionFileError(f"{where}: expected {expected}")
+    if len(raw) > MAX_JSON_CHARS:
+        raise SessionFileError(f"{where}: longer than {MAX_JSON_CHARS} characters")
+    return raw
 
 
 def _attr_int(obj: h5py.HLObject, name: str, where: str) -> int:
@@ -270,17 +275,9 @@ def _attr_json(obj: h5py.HLObject, name: str, where: str, default: Any = None) -
 
 
 def _parse_json(raw: Any, where: str) -> Any:
-    if isinstance(raw, bytes):
-        try:
-            raw = raw.decode("utf-8")
-        except UnicodeDecodeError:
-            raise SessionFileError(f"{where}: not UTF-8 text") from None
-    if not isinstance(raw, str):
-        raise SessionFileError(f"{where}: expected a JSON string")
-    if len(raw) > MAX_JSON_CHARS:
-        raise SessionFileError(f"{where}: longer than {MAX_JSON_CHARS} characters")
+    text = _text(raw, where, "a JSON string")
     try:
-        return json.loads(raw)
+        return json.loads(text)
     except json.JSONDecodeError as error:
         raise SessionFileError(f"{where}: not valid JSON ({error.msg} at character {error.pos})") from None
     except RecursionError:
