@@ -63,46 +63,6 @@ def write_json(payload: Mapping[str, object], path: Path, *, create_folder: bool
         temporary.write_text(json.dumps(payload, indent=2, default=float) + "\n", encoding="utf-8")
 
 
-SESSION_SUFFIXES = (".h5", ".hdf5")
-EXPORT_SUFFIXES = (*SESSION_SUFFIXES, ".csv", ".json", ".gif", ".png")
-
-
-def check_export_paths(paths: Sequence[Path]) -> None:
-    """Every path's suffix names an export; an InvalidOptionError naming the first that does not."""
-    from vadcli.errors import InvalidOptionError
-
-    for path in paths:
-        if path.suffix.lower() not in EXPORT_SUFFIXES:
-            raise InvalidOptionError(f"{path}: unknown export type; use .h5, .csv, .json, .gif or .png")
-
-
-def export_trajectory(
-    session: Session, path: Path, *, caption: str, summary: Mapping[str, object], index: int = 0
-) -> None:
-    """Write trajectory ``index`` of ``session`` to ``path`` by its suffix (not a session file):
-    ``.gif`` animation, ``.png`` frame strip, ``.csv`` waypoints, ``.json`` summary with the arrays."""
-    traj = session.trajectories[index].trajectory
-    suffix = path.suffix.lower()
-    if suffix == ".gif":
-        write_gif_for(session.robot, traj, path, caption=caption)
-    elif suffix == ".png":
-        write_strip_for(session.robot, traj, path, caption=caption)
-    elif suffix == ".csv":
-        spec = session.robot_spec
-        write_waypoints_csv(list(spec["state_names"]), list(spec["control_names"]), traj, path)
-    elif suffix == ".json":
-        arrays = {
-            "states": traj.states.tolist(),
-            "controls": traj.controls.tolist(),
-            "dts": traj.dts.tolist(),
-        }
-        write_json(dict(summary) | arrays, path)
-    else:
-        from vadcli.errors import InvalidOptionError
-
-        raise InvalidOptionError(f"{path}: not a trajectory export (.gif, .png, .csv or .json)")
-
-
 # =============================================================================== one export rule
 # Every command that writes a session's trajectories calls ``write_output``: the output's format comes
 # from ``--format`` or the suffix, and a folder output (``DIR/``) holds one file per trajectory.
