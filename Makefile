@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 DEV_STAMP := $(VENV)/.installed-dev
 export PYTHONDONTWRITEBYTECODE := 1
 
-.PHONY: install demo test test-all lint format bench default-models clean
+.PHONY: install demo test test-all lint format bench default-models clean browser
 
 $(STAMP): pyproject.toml setup.py requirements.lock robots/vacuumbot/_rollout.c
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -26,11 +26,24 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/vad demo --out demo-output
 
+# The study server's browser test drives Debian's Chromium. As root with apt-get (as on CI) it is
+# installed when missing; otherwise that one test is skipped locally (and fails under CI=true).
+CHROMIUM := /usr/bin/chromium
+browser:
+	@if [ ! -x $(CHROMIUM) ]; then \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+	    echo "installing Debian's chromium for the browser test"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; \
+	  else \
+	    echo "note: $(CHROMIUM) is missing (apt install chromium); the browser test will be skipped"; \
+	  fi; \
+	fi
+
 # Under CI (CI=true) the slow end-to-end tests run too; locally `make test` stays fast.
-test: $(DEV_STAMP)
+test: $(DEV_STAMP) browser
 	$(BIN)/python -m pytest -q $(if $(CI),-m "",)
 
-test-all: $(DEV_STAMP)
+test-all: $(DEV_STAMP) browser
 	$(BIN)/python -m pytest -q -m ""
 
 lint: $(DEV_STAMP)
