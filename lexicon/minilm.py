@@ -1,17 +1,17 @@
-"""all-MiniLM-L6-v2 for inference in plain torch, and its WordPiece tokenizer through ``tokenizers``.
+"""all-MiniLM-L6-v2 for inference in numpy, and its WordPiece tokenizer through ``tokenizers``.
 
-The sentence model needs only the encoder's forward pass, and ``transformers`` costs more to import and
-to build a model than the whole prediction (about 2.5 s of a cold ``vad vad``). This module is that
-forward pass written out: BERT embeddings (word + token type 0 + absolute position, LayerNorm), then
-per layer self-attention (``scaled_dot_product_attention`` with the padding mask, as transformers'
-default ``sdpa`` attention calls it), output projection + residual + LayerNorm, a GELU (erf) MLP +
-residual + LayerNorm. The weights are read with safetensors from the installed package's
-``model.safetensors``; the tokenizer is the package's ``tokenizer.json`` with its stored padding and
-truncation (fixed 128) switched off, truncation set by the caller. It follows transformers' BERT
-operation for operation, and ``tests/unit/test_minilm_inference.py`` holds the two equal.
+The sentence model needs only the encoder's forward pass, and importing ``transformers`` (or even torch,
+about 1 s) costs more than the whole prediction. This module is that forward pass written out in numpy
+(float32, as the model's weights): BERT embeddings (word + token type 0 + absolute position, LayerNorm),
+then per layer self-attention (softmax of q k^T / sqrt(d) with padded keys masked out), output
+projection + residual + LayerNorm, a GELU (erf) MLP + residual + LayerNorm. numpy has no erf: it is
+Abramowitz & Stegun 7.1.26 (|error| < 5e-7 in float32). The weights are read with safetensors from the
+installed package's ``model.safetensors``; the tokenizer is the package's ``tokenizer.json`` with its
+stored padding and truncation (fixed 128) switched off, truncation set by the caller.
+``tests/unit/test_minilm_inference.py`` holds it equal to transformers' BERT (1e-5; 1.2e-6 seen).
 
-Training stays on transformers (:mod:`lexicon.sentence_train`); only inference uses this. torch and
-tokenizers are imported inside functions, so importing this module is cheap.
+Training stays on transformers (:mod:`lexicon.sentence_train`); only inference uses this. tokenizers is
+imported inside a function, so importing this module costs numpy only.
 """
 
 from __future__ import annotations
@@ -23,11 +23,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import numpy as np
+import numpy.typing as npt
+
 from vadcli.errors import PreconditionError
 
 if TYPE_CHECKING:
-    import torch
     from tokenizers import Tokenizer
+
+FloatArray32 = npt.NDArray[np.float32]
+IntArray = npt.NDArray[np.int64]
 
 
 @dataclass(frozen=True)
@@ -113,12 +118,17 @@ def _key(layer: int, path: str) -> str:
 
 
 class MiniLMEncoder:
-    """The BERT encoder's forward pass over a dict of float32 weights (safetensors names)."""
+    """The BERT encoder's forward pass in numpy over a dict of float32 weights (safetensors names)."""
 
-    def __init__(self, weights: dict[str, torch.Tensor], shape: BertShape) -> None:
+    def __init__(self, weights: dict[str, FloatArray32], shape: BertShape) -> None:
         missing = [name for name in self._required(shape) if name not in weights]
         if missing:
             raise PreconditionError(f"the encoder weights lack {missing[:3]} ({len(missing)} in all)")
+        wrong = [name for name in self._required(shape) if weights[name].dtype != np.float32]
+        if wrong:
+            raise PreconditionError(
+                f"encoder weight {wrong[0]} is {weights[wrong[0]].dtype}, expected float32"
+            )
         self._weights = weights
         self.shape = shape
 
@@ -150,9 +160,9 @@ class MiniLMEncoder:
         """Read ``config.json`` and ``model.safetensors`` (no pickle) of a BERT model folder."""
         shape = BertShape.from_config(folder / "config.json")
         try:
-            from safetensors.torch import load_file
+            from safetensors.numpy import load_file
         except ImportError:
-            raise PreconditionError("the sentence model needs the packages torch and safetensors") from None
+            raise PreconditionError("the sentence model needs the package safetensors") from None
         path = folder / "model.safetensors"
         try:
             weights = load_file(str(path))
@@ -164,60 +174,106 @@ class MiniLMEncoder:
     def layers(self) -> int:
         return self.shape.layers
 
-    def linear_weight(self, layer: int, module_path: str) -> torch.Tensor:
+    def linear_weight(self, layer: int, module_path: str) -> FloatArray32:
         """The weight (out x in) of a linear map of a layer, e.g. ``attention.self.query``."""
         return self._weights[_key(layer, f"{module_path}.weight")]
 
-    def add_to_linear_weight(self, layer: int, module_path: str, delta: torch.Tensor) -> None:
-        """``weight + delta`` into a new tensor: writing in place into the weights, which safetensors
-        maps from the file, costs a copy-on-write page fault per page (10x slower here)."""
+    def add_to_linear_weight(self, layer: int, module_path: str, delta: FloatArray32) -> None:
+        """``weight + delta`` (float32, rounded once) into a new array."""
         name = _key(layer, f"{module_path}.weight")
         self._weights[name] = self._weights[name] + delta
 
     def hidden_states(
-        self, input_ids: torch.Tensor, attention_mask: torch.Tensor, layers: Sequence[int]
-    ) -> dict[int, torch.Tensor]:
+        self, input_ids: IntArray, attention_mask: IntArray, layers: Sequence[int]
+    ) -> dict[int, FloatArray32]:
         """Hidden states (B, L, hidden) of ``layers`` (0 = embeddings, ``self.layers`` = last) for ids
         and a 0/1 mask, both (B, L), padding on the right."""
-        import torch.nn.functional as F
-
         w = self._weights
         shape = self.shape
         batch, length = input_ids.shape
         if length > shape.max_positions:
             raise PreconditionError(f"{length} word pieces, the encoder takes at most {shape.max_positions}")
         eps = shape.layer_norm_eps
-        width = (shape.hidden_size,)
 
-        x = F.embedding(input_ids, w["embeddings.word_embeddings.weight"])
+        def linear(name: str, inputs: FloatArray32) -> FloatArray32:
+            # one 2-D product (BLAS) over all tokens; a stacked 3-D product can miss BLAS in numpy
+            flat = inputs.reshape(-1, inputs.shape[-1]) @ w[f"{name}.weight"].T
+            flat += w[f"{name}.bias"]
+            result: FloatArray32 = flat.reshape(*inputs.shape[:-1], -1)
+            return result
+
+        def norm(name: str, inputs: FloatArray32) -> FloatArray32:
+            return _layer_norm(inputs, w[f"{name}.weight"], w[f"{name}.bias"], eps)
+
+        x = w["embeddings.word_embeddings.weight"][input_ids]
         x = x + w["embeddings.token_type_embeddings.weight"][0]
         x = x + w["embeddings.position_embeddings.weight"][:length]
-        x = F.layer_norm(x, width, w["embeddings.LayerNorm.weight"], w["embeddings.LayerNorm.bias"], eps)
+        x = norm("embeddings.LayerNorm", x)
         wanted = set(layers)
         out = {0: x} if 0 in wanted else {}
-        # transformers passes no mask when nothing is padded, else a boolean (B, 1, L, L) one
-        mask = None if bool(attention_mask.all()) else attention_mask.bool()[:, None, None, :]
+        # a key that is padding gets no attention: -inf before the softmax (never a whole row: [CLS])
+        blocked = None if bool(attention_mask.all()) else (attention_mask == 0)[:, None, None, :]
         split = (batch, length, shape.heads, shape.head_size)
+        scale = np.float32(shape.head_size**-0.5)
         for layer in range(shape.layers):
-
-            def linear(path: str, inputs: torch.Tensor, layer: int = layer) -> torch.Tensor:
-                return F.linear(inputs, w[_key(layer, f"{path}.weight")], w[_key(layer, f"{path}.bias")])
-
-            def norm(path: str, inputs: torch.Tensor, layer: int = layer) -> torch.Tensor:
-                return F.layer_norm(
-                    inputs, width, w[_key(layer, f"{path}.weight")], w[_key(layer, f"{path}.bias")], eps
-                )
-
-            query = linear("attention.self.query", x).view(split).transpose(1, 2)
-            key = linear("attention.self.key", x).view(split).transpose(1, 2)
-            value = linear("attention.self.value", x).view(split).transpose(1, 2)
-            attended = F.scaled_dot_product_attention(
-                query, key, value, attn_mask=mask, scale=shape.head_size**-0.5
+            prefix = f"encoder.layer.{layer}"
+            query = _heads(linear(f"{prefix}.attention.self.query", x).reshape(split), (0, 2, 1, 3))
+            key = _heads(linear(f"{prefix}.attention.self.key", x).reshape(split), (0, 2, 3, 1))
+            value = _heads(linear(f"{prefix}.attention.self.value", x).reshape(split), (0, 2, 1, 3))
+            scores = (query @ key) * scale
+            if blocked is not None:
+                scores = np.where(blocked, np.float32(-np.inf), scores)
+            scores -= scores.max(axis=-1, keepdims=True)
+            np.exp(scores, out=scores)
+            scores /= scores.sum(axis=-1, keepdims=True)
+            attended = np.asarray(  # float32 already (no copy); this tells mypy
+                (scores @ value).transpose(0, 2, 1, 3).reshape(batch, length, -1), dtype=np.float32
             )
-            attended = attended.transpose(1, 2).contiguous().reshape(batch, length, -1).contiguous()
-            x = norm("attention.output.LayerNorm", linear("attention.output.dense", attended) + x)
-            inner = F.gelu(linear("intermediate.dense", x))
-            x = norm("output.LayerNorm", linear("output.dense", inner) + x)
+            x = norm(
+                f"{prefix}.attention.output.LayerNorm",
+                linear(f"{prefix}.attention.output.dense", attended) + x,
+            )
+            inner = _gelu(linear(f"{prefix}.intermediate.dense", x))
+            x = norm(f"{prefix}.output.LayerNorm", linear(f"{prefix}.output.dense", inner) + x)
             if layer + 1 in wanted:
                 out[layer + 1] = x
         return out
+
+
+def _heads(x: FloatArray32, axes: tuple[int, int, int, int]) -> FloatArray32:
+    """``x`` transposed to per-head matrices, made contiguous so that numpy's stacked product uses BLAS."""
+    return np.ascontiguousarray(x.transpose(axes))
+
+
+def _layer_norm(x: FloatArray32, weight: FloatArray32, bias: FloatArray32, eps: float) -> FloatArray32:
+    """LayerNorm over the last axis (biased variance, as torch), statistics in float64."""
+    wide = x.astype(np.float64)
+    mean = wide.mean(axis=-1, keepdims=True)
+    centred = wide - mean
+    variance = (centred * centred).mean(axis=-1, keepdims=True)
+    normed = (centred / np.sqrt(variance + eps)).astype(np.float32)
+    result: FloatArray32 = normed * weight + bias
+    return result
+
+
+# Abramowitz & Stegun 7.1.26: |erf(x) - approximation| <= 1.5e-7 for x >= 0 (odd extension below 0)
+_ERF_P = 0.3275911
+_ERF_A = (0.254829592, -0.284496736, 1.421413741, -1.453152027, 1.061405429)
+
+
+def _erf(x: FloatArray32) -> FloatArray32:
+    magnitude = np.abs(x)
+    t = np.float32(1.0) / (np.float32(1.0) + np.float32(_ERF_P) * magnitude)
+    a1, a2, a3, a4, a5 = (np.float32(a) for a in _ERF_A)
+    polynomial = t * (a1 + t * (a2 + t * (a3 + t * (a4 + t * a5))))
+    np.square(magnitude, out=magnitude)
+    np.negative(magnitude, out=magnitude)
+    np.exp(magnitude, out=magnitude)
+    result: FloatArray32 = np.copysign(np.float32(1.0) - polynomial * magnitude, x)
+    return result
+
+
+def _gelu(x: FloatArray32) -> FloatArray32:
+    """GELU with the error function (BERT's "gelu"), in float32."""
+    result: FloatArray32 = np.float32(0.5) * x * (np.float32(1.0) + _erf(x * np.float32(0.5**0.5)))
+    return result

@@ -5,16 +5,17 @@ artefact ``data/sentence_vad_minilm.safetensors`` (+ ``.json`` config) holds onl
 factors and the head. At load time the adapter is merged into the encoder's weights, so inference costs
 the same as the plain encoder.
 
-Two implementations of the encoder answer through one interface (:class:`TokenIds`, :class:`Encoder`):
-the plain-torch forward pass of :mod:`lexicon.minilm` with the ``tokenizers`` library, which
-:func:`load_sentence_model` uses (no ``transformers`` import: a cold ``vad vad`` is about 3 s faster),
-and transformers' ``BertModel`` with its tokenizer (``implementation="transformers"``), which training
-uses and a test holds equal to the first.
+Two implementations of the encoder answer through one interface (:class:`TokenIds`, :class:`Encoder`,
+numpy arrays in and out): the numpy forward pass of :mod:`lexicon.minilm` with the ``tokenizers``
+library, which :func:`load_sentence_model` uses (neither ``transformers`` nor torch is imported, so a
+cold ``vad vad`` pays for neither), and transformers' ``BertModel`` with its tokenizer
+(``implementation="transformers"``), which training uses and a test holds equal to the first (1e-5).
 
 Scale: the head predicts EmoBank V, A, D as z-scores (train-split mean and population std per
 dimension); :meth:`SentenceModel.predict` returns ``tanh`` of them, in (-1, 1).
 
-torch, tokenizers and transformers are imported inside functions only, so importing this module is cheap.
+torch, tokenizers and transformers are imported inside functions only, so importing this module is cheap;
+:func:`pad_ids` and :func:`pool_hidden` are training's torch versions of what inference does in numpy.
 """
 
 from __future__ import annotations
@@ -58,8 +59,11 @@ LORA_TARGETS: dict[str, str] = {
 """Short name of each linear map of a BERT layer that may carry a LoRA adapter -> its module path."""
 
 FloatArray = npt.NDArray[np.float64]
-Implementation = Literal["torch", "transformers"]
-"""Which code runs the encoder: :mod:`lexicon.minilm` (plain torch) or transformers' ``BertModel``."""
+Implementation = Literal["numpy", "transformers"]
+"""Which code runs the encoder: :mod:`lexicon.minilm` (numpy) or transformers' ``BertModel``."""
+
+FloatArray32 = npt.NDArray[np.float32]
+IntArray = npt.NDArray[np.int64]
 
 
 def meta_path_for(artefact: Path) -> Path:
@@ -220,17 +224,17 @@ class Encoder(Protocol):
     @property
     def layers(self) -> int: ...
 
-    def linear_weight(self, layer: int, module_path: str) -> torch.Tensor:
+    def linear_weight(self, layer: int, module_path: str) -> FloatArray32:
         """The weight (out x in) of ``module_path`` (a value of ``LORA_TARGETS``) in ``layer``."""
         ...
 
-    def add_to_linear_weight(self, layer: int, module_path: str, delta: torch.Tensor) -> None:
+    def add_to_linear_weight(self, layer: int, module_path: str, delta: FloatArray32) -> None:
         """Add ``delta`` (float32, the weight's shape) to that weight, ``weight + delta`` rounded once."""
         ...
 
     def hidden_states(
-        self, input_ids: torch.Tensor, attention_mask: torch.Tensor, layers: Sequence[int]
-    ) -> Mapping[int, torch.Tensor]:
+        self, input_ids: IntArray, attention_mask: IntArray, layers: Sequence[int]
+    ) -> Mapping[int, FloatArray32]:
         """Hidden states (B, L, 384) of ``layers`` (0 = embeddings) for right-padded ids and a 0/1 mask."""
         ...
 
@@ -260,26 +264,35 @@ class TransformersEncoder:
     def layers(self) -> int:
         return len(self._model.encoder.layer)
 
-    def linear_weight(self, layer: int, module_path: str) -> torch.Tensor:
+    def _weight(self, layer: int, module_path: str) -> torch.Tensor:
         weight: torch.Tensor = self._model.encoder.layer[layer].get_submodule(module_path).weight
         return weight
 
-    def add_to_linear_weight(self, layer: int, module_path: str, delta: torch.Tensor) -> None:
+    def linear_weight(self, layer: int, module_path: str) -> FloatArray32:
+        weight: FloatArray32 = self._weight(layer, module_path).detach().numpy()
+        return weight
+
+    def add_to_linear_weight(self, layer: int, module_path: str, delta: FloatArray32) -> None:
         import torch
 
         with torch.no_grad():
-            self.linear_weight(layer, module_path).add_(delta)
+            self._weight(layer, module_path).add_(torch.from_numpy(delta))
 
     def hidden_states(
-        self, input_ids: torch.Tensor, attention_mask: torch.Tensor, layers: Sequence[int]
-    ) -> Mapping[int, torch.Tensor]:
+        self, input_ids: IntArray, attention_mask: IntArray, layers: Sequence[int]
+    ) -> Mapping[int, FloatArray32]:
+        import torch
+
         want_all = tuple(layers) != (self.layers,)
-        result = self._model(
-            input_ids=input_ids, attention_mask=attention_mask, output_hidden_states=want_all
-        )
+        with torch.inference_mode():
+            result = self._model(
+                input_ids=torch.from_numpy(input_ids),
+                attention_mask=torch.from_numpy(attention_mask),
+                output_hidden_states=want_all,
+            )
         if not want_all:
-            return {self.layers: result.last_hidden_state}
-        return {index: result.hidden_states[index] for index in layers}
+            return {self.layers: result.last_hidden_state.numpy()}
+        return {index: result.hidden_states[index].numpy() for index in layers}
 
 
 def pad_ids(ids: Sequence[Sequence[int]], pad_id: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
@@ -300,8 +313,6 @@ def merge_lora(encoder: Encoder, tensors: dict[str, FloatArray], config: Adapter
 
     ``B @ A * scale`` is formed in float64 and rounded once to float32 before the add, the same for both
     implementations, so they get the same merged weights bit for bit."""
-    import torch
-
     for layer in config.lora_layers:
         for target in config.lora_targets:
             weight = encoder.linear_weight(layer, LORA_TARGETS[target])
@@ -310,12 +321,11 @@ def merge_lora(encoder: Encoder, tensors: dict[str, FloatArray], config: Adapter
                 b = tensors[lora_key(layer, target, "B")]
             except KeyError as exc:
                 raise PreconditionError(f"sentence-model artefact lacks tensor {exc}") from None
-            if weight.dtype != torch.float32:
+            if weight.dtype != np.float32:
                 raise PreconditionError(
                     f"encoder weight {layer}.{target} is {weight.dtype}, expected float32"
                 )
-            # numpy's float64 -> float32 rounds to nearest like torch's .to(), and is faster here
-            delta = torch.from_numpy((b @ a * config.lora_scale).astype(np.float32))
+            delta = (b @ a * config.lora_scale).astype(np.float32)
             if delta.shape != weight.shape:
                 raise PreconditionError(
                     f"adapter {layer}.{target} has shape {tuple(delta.shape)}, "
@@ -343,6 +353,30 @@ def pool_hidden(
         else:
             pooled.append((hidden * weights).sum(dim=1) / counts)
     return torch.cat(pooled, dim=-1)
+
+
+def pad_id_arrays(ids: Sequence[Sequence[int]], pad_id: int = 0) -> tuple[IntArray, IntArray]:
+    """:func:`pad_ids` in numpy: (input_ids, attention_mask), both int64 (B, L)."""
+    length = max((len(row) for row in ids), default=0)
+    input_ids = np.full((len(ids), length), pad_id, dtype=np.int64)
+    mask = np.zeros((len(ids), length), dtype=np.int64)
+    for row, pieces in enumerate(ids):
+        input_ids[row, : len(pieces)] = pieces
+        mask[row, : len(pieces)] = 1
+    return input_ids, mask
+
+
+def pool_arrays(
+    hidden_states: Mapping[int, FloatArray32], mask: IntArray, pooling: str, pool_layers: Sequence[int]
+) -> FloatArray32:
+    """:func:`pool_hidden` in numpy (float32): (B, 384 * k)."""
+    weights = mask.astype(np.float32)[..., None]
+    counts = np.maximum(weights.sum(axis=1), np.float32(1.0))
+    pooled = []
+    for index in pool_layers:
+        hidden = hidden_states[index]
+        pooled.append(hidden[:, 0] if pooling == "cls" else (hidden * weights).sum(axis=1) / counts)
+    return np.concatenate(pooled, axis=-1)
 
 
 @contextmanager
@@ -378,12 +412,10 @@ class SentenceModel:
         meta: dict[str, Any] | None = None,
         max_tokens: int | None = None,
     ) -> None:
-        import torch
-
         self._tokenizer = tokenizer
         self._encoder = encoder
-        self._head_weight = torch.from_numpy(np.ascontiguousarray(head_weight, dtype=np.float32))
-        self._head_bias = torch.from_numpy(np.ascontiguousarray(head_bias, dtype=np.float32))
+        self._head_weight = np.ascontiguousarray(head_weight, dtype=np.float32)
+        self._head_bias = np.ascontiguousarray(head_bias, dtype=np.float32)
         expected = 384 * len(config.pool_layers)
         if self._head_weight.shape != (3, expected) or self._head_bias.shape != (3,):
             raise PreconditionError(
@@ -422,35 +454,31 @@ class SentenceModel:
 
     def predict_z(self, texts: Sequence[str], batch_size: int = 32) -> FloatArray:
         """Shape (n, 3): V, A, D as EmoBank z-scores (no tanh)."""
-        import torch
-
         checked = self._check(texts)
         out = np.zeros((len(checked), 3), dtype=np.float64)
         if not checked:
             return out
         ids = self._tokenizer.token_ids(checked, self.max_tokens)
         order = sorted(range(len(ids)), key=lambda i: len(ids[i]))
-        with self._lock, torch.inference_mode():
+        with self._lock:
             for start in range(0, len(order), batch_size):
                 chunk = order[start : start + batch_size]
-                input_ids, mask = pad_ids([ids[i] for i in chunk])
+                input_ids, mask = pad_id_arrays([ids[i] for i in chunk])
                 hidden = self._encoder.hidden_states(input_ids, mask, self.config.pool_layers)
-                features = pool_hidden(dict(hidden), mask, self.config.pooling, self.config.pool_layers)
+                features = pool_arrays(hidden, mask, self.config.pooling, self.config.pool_layers)
                 z = features @ self._head_weight.T + self._head_bias
-                out[chunk] = z.double().numpy()
+                out[chunk] = z.astype(np.float64)
         return out
 
     def predict(self, texts: Sequence[str], batch_size: int = 32) -> FloatArray:
         """Shape (n, 3): tanh of the z-scored V, A, D, each in (-1, 1). An empty list gives (0, 3)."""
         return np.tanh(self.predict_z(texts, batch_size=batch_size))
 
-    def predict_one(self, text: str, threads: int | None = 1) -> VAD:
-        """One text to a VAD. Runs on ``threads`` torch threads (1 is fastest for one short text)."""
+    def predict_one(self, text: str) -> VAD:
+        """One text to a VAD."""
         if not isinstance(text, str):
             raise InvalidInputError(f"text must be a string, got {type(text).__name__}")
-        with torch_threads(threads):
-            values = self.predict([text])[0]
-        return VAD.from_array(values)
+        return VAD.from_array(self.predict([text])[0])
 
     def describe(self) -> dict[str, Any]:
         """Backend, version and the metrics recorded in the artefact (for ``--json`` outputs)."""
@@ -469,7 +497,7 @@ def load_implementation(
     if implementation == "transformers":
         tokenizer, model = load_encoder(model_dir)
         return TransformersTokenizer(tokenizer), TransformersEncoder(model)
-    if implementation != "torch":
+    if implementation != "numpy":
         raise PreconditionError(f"unknown encoder implementation {implementation!r}")
     from lexicon.minilm import MiniLMEncoder, WordPieceTokenizer
 
@@ -478,19 +506,16 @@ def load_implementation(
 
 
 def build_sentence_model(
-    artefact: Path, model_dir: Path | None = None, *, implementation: Implementation = "torch"
+    artefact: Path, model_dir: Path | None = None, *, implementation: Implementation = "numpy"
 ) -> SentenceModel:
     """Load the encoder, merge the artefact's adapter into it and attach its head (no caching).
 
-    ``implementation="transformers"`` runs transformers' ``BertModel`` instead of the plain-torch
-    encoder (same predictions to 1e-5; kept for the test that holds the two equal)."""
+    ``implementation="transformers"`` runs transformers' ``BertModel`` instead of the numpy encoder
+    (same predictions to 1e-5; kept for the test that holds the two equal)."""
     tensors, meta = read_artefact(artefact)
     config = AdapterConfig.from_json(meta.get("config", {}))
     tokenizer, encoder = load_implementation(implementation, model_dir)
-    # One torch thread: on a busy 2-core machine torch's spinning OpenMP threads otherwise starve
-    # numpy's BLAS in the merge (0.45 s instead of 0.05 s); nothing here needs more.
-    with torch_threads(1):
-        merge_lora(encoder, tensors, config)
+    merge_lora(encoder, tensors, config)
     try:
         head_weight = tensors["head.weight"]
         head_bias = tensors["head.bias"]

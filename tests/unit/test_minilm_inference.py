@@ -1,5 +1,6 @@
-"""The plain-torch MiniLM (lexicon/minilm.py, what `vad vad` and `vad say` run) against transformers'
-BertModel (what training runs): same word pieces, same predictions, and no transformers import."""
+"""The numpy MiniLM (lexicon/minilm.py, what `vad vad` and `vad say` run) against transformers'
+BertModel (what training runs): same word pieces, same predictions to 1e-5, and neither transformers nor
+torch imported."""
 
 from __future__ import annotations
 
@@ -72,7 +73,7 @@ def test_both_tokenizers_give_the_same_word_pieces(
 
 
 @pytest.mark.parametrize("texts", ["edge", "emobank-test"])
-def test_plain_torch_predicts_what_transformers_predicts(
+def test_numpy_predicts_what_transformers_predicts(
     models: tuple[SentenceModel, SentenceModel], texts: str
 ) -> None:
     plain, reference = models
@@ -82,9 +83,9 @@ def test_plain_torch_predicts_what_transformers_predicts(
         ours = plain.predict_z(subset, batch_size=batch_size)
         theirs = reference.predict_z(subset, batch_size=batch_size)
         assert np.abs(ours - theirs).max() <= 1e-5
-        # Today they agree bit for bit; the 1e-5 above is the contract, this the observation.
-        np.testing.assert_array_equal(ours, theirs)
-    assert plain.predict_one(given[0]) == reference.predict_one(given[0])
+    np.testing.assert_allclose(
+        plain.predict_one(given[0]).as_array(), reference.predict_one(given[0]).as_array(), atol=1e-5
+    )
 
 
 def test_both_merge_the_adapter_into_the_same_weights(models: tuple[SentenceModel, SentenceModel]) -> None:
@@ -96,16 +97,31 @@ def test_both_merge_the_adapter_into_the_same_weights(models: tuple[SentenceMode
             assert ours.dtype == theirs.dtype and bool((ours == theirs).all())
 
 
-def test_text_to_vad_does_not_import_transformers() -> None:
+def test_text_to_vad_imports_neither_transformers_nor_torch() -> None:
     code = (
         "from lexicon.text import text_to_vad; r = text_to_vad('Great weather today!'); "
-        "import sys, json; print(json.dumps([r.source, 'transformers' in sys.modules]))"
+        "import sys, json; "
+        "print(json.dumps([r.source, 'transformers' in sys.modules, 'torch' in sys.modules]))"
     )
     done = subprocess.run(
         [sys.executable, "-c", code], cwd=REPOSITORY, capture_output=True, text=True, check=False, timeout=120
     )
     assert done.returncode == 0, done.stderr[-500:]
-    assert json.loads(done.stdout.strip().splitlines()[-1]) == ["sentence-model", False]
+    assert json.loads(done.stdout.strip().splitlines()[-1]) == ["sentence-model", False, False]
+
+
+def test_the_error_function_is_accurate_in_float32() -> None:
+    import math
+
+    from lexicon.minilm import _erf, _gelu
+
+    x = np.linspace(-7.0, 7.0, 20001, dtype=np.float32)
+    exact = np.array([math.erf(v) for v in x.astype(np.float64)])
+    assert np.abs(_erf(x.copy()).astype(np.float64) - exact).max() < 1e-6
+    assert _erf(np.array([0.0], dtype=np.float32))[0] == 0.0
+    wide = x.astype(np.float64)
+    gelu_exact = 0.5 * wide * (1.0 + np.array([math.erf(v / math.sqrt(2.0)) for v in wide]))
+    assert np.abs(_gelu(x).astype(np.float64) - gelu_exact).max() < 5e-6
 
 
 def test_an_encoder_config_it_does_not_implement_is_refused(tmp_path: Path) -> None:
