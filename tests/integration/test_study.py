@@ -1,0 +1,274 @@
+"""``vad study``: the participant's whole way through the Starlette app (TestClient), its security, the
+dashboard's metrics against ``vad evaluate`` on the same files, and export."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from tests.helpers import vad
+from vadcli.labeller.language import WordLexiconTextToVad
+from vadcli.session.io import read_session
+from vadcli.study import config as study_config
+from vadcli.study.app import create_app
+from vadcli.study.engine import Study
+
+FAST = dict(
+    rounds=2, queries_per_round=2, attention_checks=1, evaluation_emotions=2, evaluation_tasks=1,
+    base_iterations=10, style_iterations=10, train_iterations=50, workers=0, strategy="active",
+    completion_code="C0DE42", seed=3,
+)  # fmt: skip
+ORIGIN = "http://testserver"
+
+
+def make_study(folder: Path, **changes: Any) -> Study:
+    study_config.write(folder, study_config.StudyConfig(**{**FAST, **changes}))
+    study = Study(folder, text_to_vad=WordLexiconTextToVad())
+    study.prepare_common()
+    return study
+
+
+@pytest.fixture
+def client(tmp_path: Path) -> Any:
+    from starlette.testclient import TestClient
+
+    study = make_study(tmp_path / "study")
+    with TestClient(create_app(study), follow_redirects=False) as test_client:
+        test_client.study = study  # type: ignore[attr-defined]
+        yield test_client
+    study.close()
+
+
+class Participant:
+    """One participant driving the API as the page's script does."""
+
+    def __init__(self, client: Any, query: str = "") -> None:
+        self.client = client
+        joined = client.get("/join" + query)
+        assert joined.status_code == 303
+        self.base = joined.headers["location"]
+        page = client.get(self.base)
+        assert page.status_code == 200
+        self.csrf = page.text.split('data-csrf="', 1)[1].split('"', 1)[0]
+
+    def post(self, path: str, body: Any, **headers: str) -> Any:
+        sent = {"Content-Type": "application/json", "X-Study-Csrf": self.csrf, "Origin": ORIGIN, **headers}
+        return self.client.post(self.base + path, content=json.dumps(body), headers=sent)
+
+    def state(self, wait: float = 60.0) -> dict[str, Any]:
+        deadline = time.monotonic() + wait
+        while True:
+            found = self.client.get(self.base + "/state").json()
+            if found["stage"] != "waiting" or time.monotonic() > deadline:
+                return found  # type: ignore[no-any-return]
+            time.sleep(0.05)
+
+
+def simulated_vad(study: Study, state: Any, item: str) -> list[float]:
+    found = study.find_trajectory(state, item.replace("-repeat", ""))
+    assert found is not None
+    from vadcli.registry import load_robot
+
+    return [float(v) for v in load_robot("vacuumbot").perceive(found.trajectory).as_array()]
+
+
+def finish(client: Any, person: Participant, *, text_first: bool = False) -> dict[str, Any]:
+    study: Study = client.study
+    assert person.post("/consent", {"agree": True}).json()["stage"] == "instructions"
+    assert person.post("/practice", {}).json()["stage"] in ("label", "waiting")
+    participant_id = study.registry.all()[-1].id
+    given = 0
+    while True:
+        state = person.state()
+        if state["stage"] != "label":
+            break
+        if text_first and given == 0:
+            reply = person.post("/label", {"item": state["item"], "text": "happy"})
+            assert reply.json()["label"]["source"] == "language"
+        else:
+            vad_values = simulated_vad(study, study.state(participant_id), state["item"])
+            reply = person.post("/label", {"item": state["item"], "vad": vad_values})
+        assert reply.status_code == 200, reply.text
+        assert reply.json()["stored"] is True
+        given += 1
+    assert state["stage"] == "evaluate", state
+    while state["stage"] == "evaluate":
+        question = state["question"]
+        if question["kind"] == "likert":
+            body = {"key": question["key"], "rating": 6}
+        else:
+            body = {"key": question["key"], "picked": question["emotions"][: question["picks"]]}
+        reply = person.post("/answer", body)
+        assert reply.status_code == 200, reply.text
+        state = reply.json()["state"]
+    assert state["stage"] == "done"
+    return {"labels": given, "state": state, "id": participant_id}
+
+
+@pytest.mark.slow
+def test_one_participant_from_consent_to_completion_and_vad_evaluate_agrees(
+    client: Any, tmp_path: Path
+) -> None:
+    study: Study = client.study
+    person = Participant(client, "?PROLIFIC_PID=abc123&STUDY_ID=s1&SESSION_ID=x9")
+    done = finish(client, person, text_first=True)
+    # 2 rounds of 2 queries, the attention check shown twice
+    assert done["labels"] == 2 + 2 + 1 + 1
+    assert done["state"]["completion_code"] == "C0DE42"
+    assert done["state"]["redirect"] == "https://app.prolific.com/submissions/complete?cc=C0DE42"
+    home = tmp_path / "study" / "participants" / done["id"]
+    session = read_session(home / "session.h5")
+    assert len(session.labels) == 6
+    assert {label.labeller for label in session.labels} == {done["id"]}
+    assert {label.source for label in session.labels} == {"human", "language"}
+    assert [label.text for label in session.labels if label.source == "language"] == ["happy"]
+    check = study.attention_items()[0].uid
+    assert sum(label.trajectory == check for label in session.labels) == 2
+    assert session.history[-1]["options"]["prolific"]["PROLIFIC_PID"] == "abc123"
+    # the study's metrics are `vad evaluate`'s on the participant's own files
+    dashboard = study.state(done["id"]).metrics
+    assert dashboard is not None
+    seed = study.registry.get(done["id"]).seed
+    result = vad(
+        "evaluate", "--model", str(home / "model-2.h5"), "-N", "2", "-M", "1", "--seed", str(seed),
+        "--evaluator", "human", "--plain", "--answers", str(home / "answers.jsonl"),
+        "--base-iterations", "10", "--style-iterations", "10", "-o", str(tmp_path / "eval.h5"), "--json",
+        stdin=b"",
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr.decode()
+    printed = json.loads(result.stdout)
+    assert printed["overall"]["quality"] == pytest.approx(dashboard["overall"]["quality"])
+    assert printed["overall"]["top1"] == dashboard["overall"]["top1"]
+    assert printed["overall"]["top2"] == dashboard["overall"]["top2"]
+    assert dashboard["overall"]["likert_count"] == 2
+
+
+def test_double_submit_stores_one_label_and_resume_after_restart(client: Any, tmp_path: Path) -> None:
+    study: Study = client.study
+    person = Participant(client)
+    person.post("/consent", {"agree": True})
+    person.post("/practice", {})
+    state = person.state()
+    assert state["stage"] == "label"
+    body = {"item": state["item"], "vad": [0.5, -0.25, 0.0]}
+    first = person.post("/label", body)
+    second = person.post("/label", {**body, "vad": [-0.9, 0.9, 0.9]})  # another tab, other numbers
+    assert first.json()["stored"] is True and second.json()["stored"] is False
+    assert second.json()["label"]["vad"] == [0.5, -0.25, 0.0]
+    participant_id = study.registry.all()[0].id
+    session = read_session(tmp_path / "study" / "participants" / participant_id / "session.h5")
+    assert [list(label.vad.as_array()) for label in session.labels] == [[0.5, -0.25, 0.0]]
+    # a fresh server on the same folder: the same link resumes at the next motion
+    from starlette.testclient import TestClient
+
+    again = Study(tmp_path / "study")
+    with TestClient(create_app(again)) as fresh:
+        resumed = fresh.get(person.base + "/state").json()
+    again.close()
+    assert resumed["stage"] == "label" and resumed["item"] != state["item"]
+    assert resumed["position"] == 2
+
+
+def test_security_refusals(client: Any) -> None:
+    alice, bob = Participant(client), Participant(client)
+    alice.post("/consent", {"agree": True})
+    assert alice.post("/practice", {}).status_code == 200
+    state = alice.state()
+    item = state["item"]
+    # bob's CSRF token on alice's link; a forged cross-site POST; no header at all
+    forged = client.post(
+        alice.base + "/label", content=json.dumps({"item": item, "vad": [0, 0, 0]}),
+        headers={"Content-Type": "application/json", "X-Study-Csrf": bob.csrf, "Origin": ORIGIN},
+    )  # fmt: skip
+    assert forged.status_code == 403
+    assert (
+        alice.post("/label", {"item": item, "vad": [0, 0, 0]}, Origin="https://evil.example").status_code
+        == 403
+    )
+    bare = client.post(alice.base + "/label", content="{}", headers={"Content-Type": "application/json"})
+    assert bare.status_code == 403
+    # bob cannot label alice's motion nor see it
+    assert bob.post("/label", {"item": item, "vad": [0, 0, 0]}).status_code in (400, 409)
+    study: Study = client.study
+    alice_state = study.state(study.registry.all()[0].id)
+    assert alice_state.rounds[0] is not None
+    own = alice_state.rounds[0].trajectories[0].uid  # one of alice's queries, not a motion everyone sees
+    assert client.get(alice.base + f"/motion/{own}.json").status_code == 200
+    assert client.get(bob.base + f"/motion/{own}.json").status_code == 400
+    assert client.get(bob.base + f"/motion/{own}.png").status_code == 400
+    # unknown tokens, path-like ids
+    assert client.get("/p/" + "A" * 32 + "/state").status_code == 404
+    assert client.get("/p/..%2F..%2Fetc/state").status_code == 404
+    assert client.get(alice.base + "/motion/..%2Fstudy.toml.png").status_code in (400, 404)
+    assert alice.post("/label", {"item": "../x", "vad": [0, 0, 0]}).status_code == 400
+    # malformed, oversized, NaN and out-of-range VADs
+    assert (
+        client.post(
+            alice.base + "/label",
+            content="{not json",
+            headers={"Content-Type": "application/json", "X-Study-Csrf": alice.csrf, "Origin": ORIGIN},
+        ).status_code
+        == 400
+    )
+    assert alice.post("/label", {"item": item, "pad": "x" * 20000}).status_code == 413
+    nan = client.post(
+        alice.base + "/label",
+        content='{"item": "' + item + '", "vad": [NaN, 0, 0]}',
+        headers={"Content-Type": "application/json", "X-Study-Csrf": alice.csrf, "Origin": ORIGIN},
+    )
+    assert nan.status_code == 400
+    assert alice.post("/label", {"item": item, "vad": [1.5, 0, 0]}).status_code == 400
+    assert alice.post("/label", {"item": item, "vad": [0, 0]}).status_code == 400
+    assert alice.post("/label", {"item": item, "vad": ["0", 0, 0]}).status_code == 400
+    assert alice.post("/label", [1, 2]).status_code == 400
+    assert alice.post("/consent", {"agree": True}, **{"Content-Type": "text/plain"}).status_code == 415
+    # nothing of the refused requests was stored
+    assert study.state(study.registry.all()[0].id).labels == []
+    # the dashboard needs its secret
+    assert client.get("/dashboard").status_code == 403
+    assert client.get("/dashboard/" + "x" * 32).status_code == 403
+    secret = (study.folder / "dashboard.secret").read_text().strip()
+    assert client.get(f"/dashboard/{secret}").status_code == 200
+    assert client.get(f"/dashboard/{secret}/data.json").json()["counts"]["participants"] == 2
+    assert oct((study.folder / "dashboard.secret").stat().st_mode & 0o777) == "0o600"
+
+
+def test_dns_rebinding_host_refused(tmp_path: Path) -> None:
+    from starlette.testclient import TestClient
+
+    from vadcli.study.server import allowed_hosts
+
+    study = make_study(tmp_path / "s", attention_checks=0)
+    app = create_app(study, allowed_hosts=allowed_hosts("127.0.0.1"))
+    with TestClient(app, base_url="http://127.0.0.1:8000") as local:
+        assert local.get("/").status_code == 200
+    with TestClient(app, base_url="http://attacker.example") as remote:
+        assert remote.get("/").status_code == 400
+    study.close()
+
+
+@pytest.mark.slow
+def test_export_and_status_while_running(client: Any, tmp_path: Path) -> None:
+    done = finish(client, Participant(client))
+    Participant(client)  # a second one who has only joined
+    out = tmp_path / "export"
+    result = vad("study", "export", str(tmp_path / "study"), "-o", str(out), "--json")
+    assert result.returncode == 0, result.stderr.decode()
+    names = sorted(p.name for p in out.iterdir())
+    assert names == [
+        "answers.csv",
+        "labels.csv",
+        f"{done['id']}.labels.h5",
+        "participants.csv",
+        "pooled.labels.h5",
+    ]
+    assert len(read_session(out / "pooled.labels.h5").labels) == done["labels"]
+    assert (out / "labels.csv").read_text().count("\n") == 1 + done["labels"]
+    assert (out / "answers.csv").read_text().count("\n") == 1 + 4  # N=2, M=1: 2 Likert + 2 choice
+    status = vad("study", "status", str(tmp_path / "study"), "--json")
+    rows = json.loads(status.stdout)["participants"]
+    assert [r["stage"] for r in rows] == ["done", "consent"]
