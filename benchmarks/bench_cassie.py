@@ -1,23 +1,37 @@
 """Cassie collocation speed: NLP builds, base and style solves, and batches of 20 queries.
 
-Targets (the Cassie issue): median style solve <= 0.5 s with the NLP built once, and a batch of 20
-queries in <= 20 s on the 2-core machine. The release: base 0.9-5.8 s, style 1.3-6.3 s of IPOPT CPU
-per solve, plus ~3 s to build the NLP for every trajectory (anchor_cassie.md §6.3).
+Targets (the speed issue): median style solve <= 0.3 s with a trained model, a batch of 20 queries
+<= 8 s with the NLP builds, and a cold ``vad query --robot cassie --batch 3`` of about 3 s on a quiet
+2-core machine. The release: base 0.9-5.8 s, style 1.3-6.3 s of IPOPT CPU per solve, plus ~3 s to
+build the NLP for every trajectory (anchor_cassie.md §6.3).
 
 Each repeat plans the same 20 (task, target) queries (seeded tasks; targets cycle through the six
-evaluation emotions; one random network, torch seed 0) with one NLP cache: the first repeat builds
-the NLPs (one base and one style NLP per grid size met), later repeats reuse them. Times are
-wall-clock seconds (``SolveRecord.wall_time_s``; a batch's total also as process CPU time, which is
-what a loaded machine does not inflate).
+evaluation emotions) with one NLP cache: the first repeat builds the NLPs (one base and one style NLP
+per grid size met), later repeats reuse them. The network is a random one (torch seed 0) or, with
+``--model trained``, the shipped default Cassie model (80 simulated labels). Times are wall-clock
+seconds (``SolveRecord.wall_time_s``; a batch's total also as process CPU time, which is what a loaded
+machine inflates least).
 
-``python -m benchmarks.bench_cassie [--repeats N] [--tasks 20] [--phases 15]``
+Then, for one grid, the CPU seconds to build each stage's solver against CasADi's serialise and
+load of it (what a cross-process NLP cache would pay instead of the build; ``--no-serialisation``
+skips it), and a cold ``vad query --robot cassie --batch 3`` ``--cold N`` times (default 3) in new
+processes (with ``--baseline DIR``, a copy of the code before a change, interleaved run by run under
+``PYTHONPATH=DIR``).
+
+``python -m benchmarks.bench_cassie [--repeats N] [--tasks 20] [--phases 15] [--model trained]
+[--no-serialisation] [--cold N [--baseline DIR]]``
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -46,8 +60,11 @@ def _summary(case: str, values: list[float], **extra: Any) -> dict[str, Any]:
     }
 
 
-def run(repeats: int, tasks: int = 20, phases: int | None = None, seed: int = 0) -> list[dict[str, Any]]:
-    """Rows of measurements (see the module docstring); ``repeats`` >= 1 batches of ``tasks`` queries."""
+def run(
+    repeats: int, tasks: int = 20, phases: int | None = None, seed: int = 0, model: str = "random"
+) -> list[dict[str, Any]]:
+    """Rows of measurements (see the module docstring); ``repeats`` >= 1 batches of ``tasks`` queries
+    with a ``model`` "random" or "trained" network."""
     import torch
 
     from robots.cassie import Cassie, CassieParameters
@@ -59,8 +76,13 @@ def run(repeats: int, tasks: int = 20, phases: int | None = None, seed: int = 0)
     rng = np.random.default_rng(seed)
     batch = [robot.sample_task(rng) for _ in range(tasks)]
     architecture = Architecture(len(robot.spec.feature_names), *robot.spec.network_hidden)
-    torch.manual_seed(0)
-    weights = StyleNet(architecture).weights()
+    if model == "trained":
+        from vadcli.default_models import load_default_model
+
+        weights = dict(load_default_model("cassie").networks["vad"])
+    else:
+        torch.manual_seed(0)
+        weights = StyleNet(architecture).weights()
     styles: list[StyleTerm | None] = [
         StyleTerm(architecture, weights, np.array(EVALUATION_TARGETS[i % 6][1]), 1e5) for i in range(tasks)
     ]
@@ -129,6 +151,77 @@ def run(repeats: int, tasks: int = 20, phases: int | None = None, seed: int = 0)
     return rows
 
 
+def serialisation(seed: int = 0) -> list[dict[str, Any]]:
+    """CPU seconds per stage on one grid: build (transcription + nlpsol), CasADi serialise, load."""
+    import casadi as ca
+
+    from robots.cassie import Cassie
+    from vadcli.model.style_net import Architecture
+    from vadcli.optim.collocation import CollocationOptions, IpoptSolver, Stage, Transcription
+
+    robot = Cassie()
+    task = robot.sample_task(np.random.default_rng(seed))
+    steps = robot.intervals(task)
+    architecture = Architecture(len(robot.spec.feature_names), *robot.spec.network_hidden)
+    rows = []
+    stages: tuple[tuple[Stage, Architecture | None], ...] = (("base", None), ("style", architecture))
+    for stage, network in stages:
+        start = time.process_time()
+        solver = IpoptSolver(Transcription(robot, steps, network), CollocationOptions(), stage)
+        build = time.process_time() - start
+        start = time.process_time()
+        data = solver.solver.serialize()
+        save = time.process_time() - start
+        start = time.process_time()
+        ca.Function.deserialize(data)
+        load = time.process_time() - start
+        rows.append(
+            {
+                "stage": stage,
+                "steps": steps,
+                "build_cpu_s": build,
+                "serialise_cpu_s": save,
+                "load_cpu_s": load,
+                "megabytes": len(data) / 1e6,
+            }
+        )
+    return rows
+
+
+COLD_QUERY = ["query", "--robot", "cassie", "--batch", "3", "-q", "-o"]
+REPOSITORY = Path(__file__).resolve().parent.parent
+
+
+def cold(repeats: int, baseline: Path | None = None) -> dict[str, list[tuple[float, float]]]:
+    """(wall, CPU) seconds of a cold ``vad query --robot cassie --batch 3`` (and with ``baseline``),
+    interleaved; CPU is the child process's user + system time."""
+    import resource
+
+    times: dict[str, list[tuple[float, float]]] = {"this": [], "baseline": []}
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    with tempfile.TemporaryDirectory() as folder:
+        out = Path(folder) / "q.h5"
+        for _ in range(repeats):
+            for which, code in (("this", None), ("baseline", baseline)):
+                if which == "baseline" and code is None:
+                    continue
+                run_env = dict(env, PYTHONPATH=str(code)) if code is not None else env
+                out.unlink(missing_ok=True)
+                used = resource.getrusage(resource.RUSAGE_CHILDREN)
+                start = time.perf_counter()
+                subprocess.run(  # from its own folder: ``-m`` looks in the working directory first
+                    [sys.executable, "-m", "vadcli", *COLD_QUERY, str(out)],
+                    check=True,
+                    env=run_env,
+                    cwd=code if code is not None else REPOSITORY,
+                )
+                wall = time.perf_counter() - start
+                now = resource.getrusage(resource.RUSAGE_CHILDREN)
+                cpu = now.ru_utime + now.ru_stime - used.ru_utime - used.ru_stime
+                times[which].append((wall, cpu))
+    return times
+
+
 def _format(value: Any) -> str:
     if isinstance(value, float):
         return "-" if value != value else f"{value:.3f}"
@@ -169,13 +262,37 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--tasks", type=int, default=20)
     parser.add_argument("--phases", type=int, default=None, help="fixed stance phases for every task")
-    args, _ = parser.parse_known_args(argv)
-    rows = run(args.repeats, tasks=args.tasks, phases=args.phases)
-    grid = "release grid" if args.phases is None else f"{args.phases} phases for every task"
-    print_table(
-        rows,
-        f"Cassie collocation ({grid}; release: base 0.9-5.8 s, style 1.3-6.3 s, + ~3 s build per trajectory)",
+    parser.add_argument("--model", choices=("random", "trained"), default=None, help="default: both")
+    parser.add_argument(
+        "--no-serialisation", dest="serialisation", action="store_false", help="skip build vs save/load"
     )
+    parser.add_argument("--cold", type=int, default=3, help="cold vad query --batch 3 runs (0: none)")
+    parser.add_argument("--baseline", type=Path, default=None, help="code before a change (--cold)")
+    args, _ = parser.parse_known_args(argv)
+    load = os.getloadavg()[0]
+    grid = "release grid" if args.phases is None else f"{args.phases} phases for every task"
+    if args.repeats > 0:
+        for model in (args.model,) if args.model else ("random", "trained"):
+            rows = run(args.repeats, tasks=args.tasks, phases=args.phases, model=model)
+            print_table(
+                rows,
+                f"Cassie collocation, {model} network ({grid}; release: base 0.9-5.8 s, "
+                "style 1.3-6.3 s, + ~3 s build per trajectory)",
+            )
+    if args.serialisation:
+        for row in serialisation():
+            print("  ".join(f"{k}={_format(v)}" for k, v in row.items()))
+    if args.cold:
+        times = cold(args.cold, args.baseline)
+        for which, values in times.items():
+            if values:
+                walls, cpus = [v[0] for v in values], [v[1] for v in values]
+                print(
+                    f"cold vad query --robot cassie --batch 3 ({which}): wall median "
+                    f"{statistics.median(walls):.2f} s, p90 {_p90(walls):.2f} s; CPU median "
+                    f"{statistics.median(cpus):.2f} s; {len(values)} runs"
+                )
+    print(f"load average (1 min): {load:.2f} at the start, {os.getloadavg()[0]:.2f} at the end")
 
 
 if __name__ == "__main__":

@@ -150,21 +150,21 @@ def _hull_vertices() -> FloatArray:
 
 
 def _hull_facets(vertices: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Facets (A, b) with unit normals, ``A y <= b`` exactly on the convex hull of ``vertices``."""
-    facets: list[FloatArray] = []
-    for i, j, k in combinations(range(len(vertices)), 3):
-        normal = np.cross(vertices[j] - vertices[i], vertices[k] - vertices[i])
-        length = np.linalg.norm(normal)
-        if length < 1e-12:
-            continue
-        normal = normal / length
-        offset = normal @ vertices[i]
-        side = vertices @ normal - offset
-        if np.all(side <= 1e-9):
-            facets.append(np.append(normal, offset))
-        elif np.all(side >= -1e-9):
-            facets.append(np.append(-normal, -offset))
-    unique = np.unique(np.round(np.array(facets), 12) + 0.0, axis=0)
+    """Facets (A, b) with unit normals, ``A y <= b`` exactly on the convex hull of ``vertices``.
+
+    Every plane through three vertices (all triples at once: this runs at import) that has all
+    vertices on one side is a facet, its normal pointing out."""
+    i, j, k = np.array(list(combinations(range(len(vertices)), 3))).T
+    normals = np.cross(vertices[j] - vertices[i], vertices[k] - vertices[i])
+    lengths = np.sqrt(np.einsum("ij,ij->i", normals, normals))
+    keep = lengths >= 1e-12
+    normals = normals[keep] / lengths[keep, None]
+    offsets = np.einsum("ij,ij->i", normals, vertices[i[keep]])
+    side = normals @ vertices.T - offsets[:, None]
+    below, above = np.all(side <= 1e-9, axis=1), np.all(side >= -1e-9, axis=1)
+    planes = np.column_stack([normals, offsets])
+    facets = np.vstack([planes[below], -planes[above & ~below]])
+    unique = np.unique(np.round(facets, 12) + 0.0, axis=0)
     return unique[:, :3], unique[:, 3]
 
 

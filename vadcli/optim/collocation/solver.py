@@ -96,6 +96,10 @@ def _ipopt_options(options: CollocationOptions, stage: Stage) -> dict[str, Any]:
         "ipopt.constr_viol_tol": options.constraint_tolerance,
         "ipopt.linear_solver": options.linear_solver,
         "ipopt.max_iter": options.max_iter_base if stage == "base" else options.max_iter_style,
+        # No gradient of the Lagrangian w.r.t. the parameters (and no lam_p): nothing reads them, and
+        # building that function was a third of the style NLP's build (the iterates are unchanged).
+        "calc_lam_p": False,
+        "no_nlp_grad": True,
     }
     if options.linear_solver == "mumps":
         # AMD ordering: measured 10-25% faster than MUMPS's automatic choice on these KKT systems.

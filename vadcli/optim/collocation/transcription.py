@@ -16,10 +16,17 @@ waypoint; we build it per waypoint (an (S + 1) x (S + 1) block over the waypoint
 assemble it, and only the small head (2 H1 -> 3) is dense. The optimum is the same; the reported style
 cost is always the plain network's (``casadi_net``) at the returned trajectory. ``lifting="none"``
 keeps the plain composition.
+
+**Built small.** The lifted NLP's Jacobian and Hessian are MX functions over a few SX functions: the
+rest of the NLP (differentiated by CasADi), one waypoint's pooling block ``map``-ped over the K
+waypoints and assembled, and the style head's Hessian over [m, q] alone. Each entry is the same
+arithmetic as when the K blocks were inlined into one SX expression (solves are bit for bit the
+same), but nothing is built K times: a style NLP builds in a third to a half of the time.
 """
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -42,34 +49,69 @@ def _row_sum(matrix: Any) -> Any:
     return ca.sum2(matrix)
 
 
+@dataclass(frozen=True)
+class _Pool:
+    """Where the pooling equalities' derivatives read their inputs, and the two functions that make them.
+
+    ``blocks``: the Jacobian (T and one waypoint's state (S + 1), c (H1), weights) -> (2 H1, S + 1)
+    and the Lagrangian Hessian (the same, mu (H1), nu (H1), c, weights) -> (S + 1, S + 1) of that
+    waypoint's terms; ``assemble``: the K blocks side by side -> the Jacobian rows (2 H1, n) and the
+    Hessian (n, n) over the decision vector.
+    """
+
+    blocks: tuple[ca.Function, ca.Function]
+    assemble: tuple[ca.Function, ca.Function]
+    steps: int
+    n_states: int
+    multipliers: slice
+    """lam_g's entries of the pooling equalities (mu, then nu)."""
+    weights: slice
+    shift: slice
+    """The parameter vector's network weights and shift c."""
+
+    def _local(self, x: ca.MX) -> ca.MX:
+        steps, n_states = self.steps, self.n_states
+        knots = ca.reshape(x[1 : 1 + n_states * steps], n_states, steps)
+        return ca.vertcat(ca.repmat(x[0], 1, steps), knots)
+
+    def jacobian(self, x: ca.MX, p: ca.MX) -> ca.MX:
+        blocks = self.blocks[0].map(self.steps)(self._local(x), p[self.shift], p[self.weights])
+        return self.assemble[0](blocks)
+
+    def hessian(self, x: ca.MX, p: ca.MX, lam_g: ca.MX) -> ca.MX:
+        multipliers = lam_g[self.multipliers]
+        width = multipliers.numel() // 2
+        blocks = self.blocks[1].map(self.steps)(
+            self._local(x), multipliers[:width], multipliers[width:], p[self.shift], p[self.weights]
+        )
+        return self.assemble[1](blocks)
+
+
 def _pool_derivatives(
     robot: CollocationRobot,
     architecture: Architecture,
     steps: int,
-    states: ca.SX,
-    duration: ca.SX,
-    weights: ca.SX,
-    shift: ca.SX,
-    lam_mean: ca.SX,
-    lam_sum: ca.SX,
+    n_states: int,
+    n_weights: int,
     size: int,
-) -> tuple[ca.SX, ca.SX]:
-    """Jacobian rows and Lagrangian Hessian of the pooling equalities ``m - mean_n h_n`` and
-    ``q - sum_n exp(h_n - c)`` over the decision vector (size ``size``; m and q are its last 2 H1).
+) -> tuple[tuple[ca.Function, ca.Function], tuple[ca.Function, ca.Function]]:
+    """The ``blocks`` and ``assemble`` functions of ``_Pool`` for the pooling equalities
+    ``m - mean_n h_n`` and ``q - sum_n exp(h_n - c)`` (decision vector of size ``size``; m and q are
+    its last 2 H1).
 
     Each waypoint's h depends only on its own state and T, so the Jacobian is a row of
     2 H1 x (S + 1) blocks and the Hessian a sum of (S + 1) x (S + 1) blocks: derived once on a
-    one-waypoint function and inlined per waypoint. (CasADi's own colouring of these dense rows takes
-    ~10x longer to build.)
+    one-waypoint function, evaluated for every waypoint by ``map`` and assembled. (CasADi's own
+    colouring of these dense rows takes ~10x longer to build; inlining the K blocks into one
+    expression made the NLP's largest functions, slow to build and to load.)
     """
     width = architecture.waypoint_hidden
-    n_states = int(states.shape[0])
     state = ca.SX.sym("x", n_states)
     time_total = ca.SX.sym("T")
     mu = ca.SX.sym("mu", width)
     nu = ca.SX.sym("nu", width)
     c = ca.SX.sym("c", width)
-    w = ca.SX.sym("w", weights.numel())
+    w = ca.SX.sym("w", n_weights)
     hidden = casadi_net.waypoint_hidden(
         architecture,
         robot.casadi_features(state, time_total / steps),
@@ -78,14 +120,15 @@ def _pool_derivatives(
     terms = ca.vertcat(-hidden / steps, -ca.exp(hidden - c))
     local = ca.vertcat(time_total, state)
     lagrangian = ca.dot(ca.vertcat(mu, nu), terms)
-    block = ca.Function(
-        "pool_block", [local, mu, nu, c, w], [ca.jacobian(terms, local), ca.hessian(lagrangian, local)[0]]
+    blocks = (
+        ca.Function("pool_jacobian_block", [local, c, w], [ca.jacobian(terms, local)]),
+        ca.Function("pool_hessian_block", [local, mu, nu, c, w], [ca.hessian(lagrangian, local)[0]]),
     )
-    jacobians, hessians = [], []
-    for n in range(steps):
-        jac_value, hess_value = block(ca.vertcat(duration, states[:, n]), lam_mean, lam_sum, shift, weights)
-        jacobians.append(jac_value)
-        hessians.append(hess_value)
+    all_jacobians = ca.SX.sym("jacobians", blocks[0].map(steps).sparsity_out(0))
+    all_hessians = ca.SX.sym("hessians", blocks[1].map(steps).sparsity_out(0))
+    span = n_states + 1
+    jacobians = [all_jacobians[:, n * span : (n + 1) * span] for n in range(steps)]
+    hessians = [all_hessians[:, n * span : (n + 1) * span] for n in range(steps)]
     rest = size - 1 - n_states * steps - 2 * width  # the controls
     jacobian = ca.horzcat(
         sum(j[:, 0] for j in jacobians),
@@ -98,7 +141,11 @@ def _pool_derivatives(
     middle = ca.horzcat(ca.vertcat(*[h[1:, 0] for h in hessians]), ca.diagcat(*[h[1:, 1:] for h in hessians]))
     middle = ca.horzcat(middle, ca.SX(n_states * steps, tail))
     hessian = ca.vertcat(top, middle, ca.SX(tail, size))
-    return jacobian, hessian
+    assemble = (
+        ca.Function("pool_jacobian", [all_jacobians], [jacobian]),
+        ca.Function("pool_hessian", [all_hessians], [hessian]),
+    )
+    return blocks, assemble
 
 
 @dataclass(frozen=True)
@@ -112,16 +159,20 @@ class _Pieces:
     inequalities: list[ca.SX]
     lam_f: ca.SX
     lam_g: ca.SX
+    style: tuple[ca.SX, ca.SX, ca.SX] | None = None
+    """(the base cost, alpha C_style, the pooled variables [m, q] C_style depends on) when
+    ``objective`` is their sum: the style term's Hessian is then derived over [m, q] alone (a dense
+    2 H1 block; colouring it with the whole decision vector made half of the NLP's build)."""
 
 
-def _jacobian_and_hessian(
-    pieces: _Pieces, pool: tuple[ca.SX, ca.SX] | None, with_hessian: bool
-) -> dict[str, ca.Function]:
+def _jacobian_and_hessian(pieces: _Pieces, pool: _Pool | None, with_hessian: bool) -> dict[str, ca.Function]:
     """Constraint Jacobian (and Lagrangian Hessian) assembled block by block.
 
     ``pool`` gives the pooling equalities' (equality blocks 1 and 2) Jacobian rows and Hessian; the
     other blocks are differentiated by CasADi, block by block (colouring the whole Jacobian at once,
-    dense rows and the final time's dense column together, takes ~10 s).
+    dense rows and the final time's dense column together, takes ~10 s). With ``pool`` the functions
+    are MX graphs over SX functions: the rest of the NLP, ``pool.blocks`` mapped over the waypoints
+    and ``pool.assemble``; every entry is computed by the same arithmetic as one inlined expression.
     """
     blocks = [*pieces.equalities, *pieces.inequalities]
     g = ca.vertcat(*blocks)
@@ -129,26 +180,59 @@ def _jacobian_and_hessian(
         ca.SX(0, 0) if pool is not None and index in _POOL_BLOCKS else ca.jacobian(block, pieces.decision)
         for index, block in enumerate(blocks)
     ]
-    lagrangian = pieces.lam_f * pieces.objective
+    objective, style = pieces.objective, None
+    if pool is not None and pieces.style is not None:
+        objective, styled, pooled = pieces.style
+        if with_hessian:
+            style = ca.hessian(pieces.lam_f * styled, pooled)[0]
+    lagrangian = pieces.lam_f * objective
     offset = 0
     for index, block in enumerate(blocks):
         rows = int(block.numel())
         if pool is None or index not in _POOL_BLOCKS:
             lagrangian = lagrangian + ca.dot(pieces.lam_g[offset : offset + rows], block)
         offset += rows
-    if pool is not None:
-        parts = [parts[0], pool[0], *parts[3:]]
     inputs = [pieces.decision, pieces.parameters]
-    out = {"jac_g": ca.Function("nlp_jac_g", inputs, [g, ca.vertcat(*parts)], ["x", "p"], ["g", "jac_g_x"])}
-    if with_hessian:
-        hessian = ca.hessian(lagrangian, pieces.decision)[0]
-        if pool is not None:
-            hessian = hessian + pool[1]
+    names = ["x", "p"]
+    hessian = ca.hessian(lagrangian, pieces.decision)[0] if with_hessian else None
+    if pool is None:
+        out = {"jac_g": ca.Function("nlp_jac_g", inputs, [g, ca.vertcat(*parts)], names, ["g", "jac_g_x"])}
+        if hessian is not None:
+            out["hess_lag"] = ca.Function(
+                "nlp_hess_l",
+                [*inputs, pieces.lam_f, pieces.lam_g],
+                [ca.triu(hessian)],
+                [*names, "lam_f", "lam_g"],
+                ["triu_hess_gamma_x_x"],
+            )
+        return out
+    x = ca.MX.sym("x", pieces.decision.sparsity())
+    p = ca.MX.sym("p", pieces.parameters.sparsity())
+    lam_f = ca.MX.sym("lam_f")
+    lam_g = ca.MX.sym("lam_g", pieces.lam_g.sparsity())
+    rest = ca.Function("rest_jac_g", inputs, [g, parts[0], ca.vertcat(*parts[3:])])
+    g_value, dynamics, others = rest(x, p)
+    out = {
+        "jac_g": ca.Function(
+            "nlp_jac_g",
+            [x, p],
+            [g_value, ca.vertcat(dynamics, pool.jacobian(x, p), others)],
+            names,
+            ["g", "jac_g_x"],
+        )
+    }
+    if hessian is not None:
+        rest_hessian = ca.Function("rest_hess_l", [*inputs, pieces.lam_f, pieces.lam_g], [hessian])
+        total = rest_hessian(x, p, lam_f, lam_g) + pool.hessian(x, p, lam_g)
+        if style is not None:  # [m, q] are the decision vector's last entries
+            before = int(pieces.decision.numel()) - int(style.shape[0])
+            embedded = ca.diagcat(ca.SX(before, before), style)
+            total = total + ca.Function("style_hess_l", [*inputs, pieces.lam_f], [embedded])(x, p, lam_f)
         out["hess_lag"] = ca.Function(
             "nlp_hess_l",
-            [*inputs, pieces.lam_f, pieces.lam_g],
-            [ca.triu(hessian)],
-            ["x", "p", "lam_f", "lam_g"],
+            [x, p, lam_f, lam_g],
+            [ca.triu(total)],
+            [*names, "lam_f", "lam_g"],
             ["triu_hess_gamma_x_x"],
         )
     return out
@@ -192,7 +276,8 @@ class Transcription:
 
         equalities = [ca.vec(robot.casadi_dynamics(knots, controls, dt))]
         inequalities = [ca.vec(v) for v in robot.casadi_inequalities(knots, task_vector).values()]
-        objective = robot.casadi_base_cost(duration, knots, controls, task_vector)
+        objective = base_cost = robot.casadi_base_cost(duration, knots, controls, task_vector)
+        styled = ca.SX(0, 0)
         if architecture is not None:
             features = robot.casadi_features(states, dt)
             if self.lifting == "pool":
@@ -205,7 +290,8 @@ class Transcription:
                 style = casadi_net.cost_from_output(architecture, output, target)
             else:
                 style = casadi_net.style_cost_expression(architecture, features, weights, target)
-            objective = objective + alpha * style
+            styled = alpha * style
+            objective = objective + styled
 
         decision = ca.vertcat(duration, ca.vec(states), ca.vec(controls), mean, sum_exp)
         parameters = ca.vertcat(task_vector, alpha, target, weights, shift)
@@ -225,21 +311,22 @@ class Transcription:
                 inequalities,
                 ca.SX.sym("lam_f"),
                 ca.SX.sym("lam_g", g.numel()),
+                (base_cost, styled, ca.vertcat(mean, sum_exp)),
             )
             n_dynamics = int(equalities[0].numel())
-            lam_mean = pieces.lam_g[n_dynamics : n_dynamics + width]
-            lam_sum = pieces.lam_g[n_dynamics + width : n_dynamics + 2 * width]
-            pool = _pool_derivatives(
-                robot,
-                architecture,
-                steps,
-                states,
-                duration,
-                weights,
-                shift,
-                lam_mean,
-                lam_sum,
-                self.n_decision,
+            n_task = size.task + 1 + TARGET_SIZE
+            n_weights = int(weights.numel())
+            blocks, assemble = _pool_derivatives(
+                robot, architecture, steps, size.states, n_weights, self.n_decision
+            )
+            pool = _Pool(
+                blocks=blocks,
+                assemble=assemble,
+                steps=steps,
+                n_states=size.states,
+                multipliers=slice(n_dynamics, n_dynamics + 2 * width),
+                weights=slice(n_task, n_task + n_weights),
+                shift=slice(n_task + n_weights, n_task + n_weights + width),
             )
             self.derivatives = _jacobian_and_hessian(pieces, pool, exact_hessian)
         self.nlp = {"x": decision, "p": parameters, "f": objective, "g": g}
@@ -247,14 +334,6 @@ class Transcription:
             [np.zeros(self.n_equalities), np.full(self.n_constraints - self.n_equalities, -np.inf)]
         )
         self.ubg = np.zeros(self.n_constraints)
-        # (x, p) -> (f, g, grad f): the NLP's functions, for checks (e.g. finite at the warm start).
-        self.evaluate = ca.Function(
-            "evaluate",
-            [decision, parameters],
-            [objective, g, ca.gradient(objective, decision)],
-            ["x", "p"],
-            ["f", "g", "grad_f"],
-        )
         self.activation_function: ca.Function | None = None
         if architecture is not None:
             features_in = ca.SX.sym("features", steps, architecture.feature_dim)
@@ -265,6 +344,19 @@ class Transcription:
         self.state_low = np.asarray(robot.state_low, dtype=np.float64)
         self.state_high = np.asarray(robot.state_high, dtype=np.float64)
         self.control_bound = float(robot.control_bound)
+
+    @functools.cached_property
+    def evaluate(self) -> ca.Function:
+        """(x, p) -> (f, g, grad f): the NLP's functions, for checks (e.g. finite at the warm start);
+        built on first use (no solve needs it)."""
+        decision, parameters = self.nlp["x"], self.nlp["p"]
+        return ca.Function(
+            "evaluate",
+            [decision, parameters],
+            [self.nlp["f"], self.nlp["g"], ca.gradient(self.nlp["f"], decision)],
+            ["x", "p"],
+            ["f", "g", "grad_f"],
+        )
 
     # ------------------------------------------------------------------------------- packing
     def lifted_start(self, features: FloatArray, weights: FloatArray) -> tuple[FloatArray, FloatArray]:
