@@ -10,6 +10,11 @@ same with either.
 
 The dynamics are piecewise smooth: which branch applies (airborne, landing, clipping, arm spring) is
 recorded in the forward pass and the adjoint follows the same branches.
+
+Where the kernel was built, the shooting planner hands it more than the rollout: ``Rollout.optimise_stage``
+runs a whole stage of the planner (its projected-Adam loop, with the objective, the style network's
+forward and backward pass and the success projection) in C, which removes torch's per-operation overhead
+(milliseconds per iteration) from every iteration. Tests hold that loop to the planner's torch loop.
 """
 
 from __future__ import annotations
@@ -21,12 +26,16 @@ import torch
 
 from robots.vacuumbot import native
 from robots.vacuumbot.model import (
+    ARM_LENGTH,
+    ARM_PIVOT_HEIGHT,
+    CLAIM_RADIUS,
     CONTROL_SCALE,
     FLOOR_TOLERANCE,
     MAX_FLOOR_ANGLE,
     MIN_FLOOR_ANGLE,
     STATE_HIGH,
     STATE_LOW,
+    WORLD_WIDTH,
     VacuumBotParameters,
 )
 
@@ -233,17 +242,99 @@ def fast_rollout(
     return result
 
 
-def default_rollout(robot: Any) -> tuple[Any, type[Probe]]:
-    """The shooting planner's rollout for a VacuumBot (its parameters bound) and the probe class."""
-    parameters = robot.parameters
+STAGE_SETTINGS = (
+    "nominal_dt",
+    "log_dt_low",
+    "log_dt_high",
+    "exponent_x",
+    "exponent_theta",
+    "exponent_y",
+    "projection_x",
+    "projection_theta",
+    "projection_y",
+    "learning_rate",
+    "dt_learning_rate",
+    "penalty",
+    "success_margin",
+    "relative_tolerance",
+)
+"""The planner's settings of one stage, in the order of the compiled kernel's ``config`` block."""
 
-    def rollout(
+
+def stage_config(settings: dict[str, float]) -> np.ndarray:
+    """The kernel's config block: the planner's settings, then the robot's constants (see _rollout.c)."""
+    missing = [name for name in STAGE_SETTINGS if name not in settings]
+    if missing:
+        raise ValueError(f"stage settings lack {missing}")
+    planner = [float(settings[name]) for name in STAGE_SETTINGS]
+    return np.array([*planner, CLAIM_RADIUS, ARM_LENGTH, ARM_PIVOT_HEIGHT, WORLD_WIDTH], dtype=np.float64)
+
+
+class Rollout:
+    """The shooting planner's rollout for a VacuumBot (its parameters bound), callable like
+    ``VacuumBot.rollout``, and the whole stage of the planner compiled (``optimise_stage``)."""
+
+    def __init__(self, parameters: VacuumBotParameters) -> None:
+        self.parameters = parameters
+
+    def __call__(
+        self,
         initial: torch.Tensor,
         controls: torch.Tensor,
         dt: torch.Tensor,
         active: torch.Tensor,
         probe: Any = None,
     ) -> torch.Tensor:
-        return fast_rollout(initial, controls, dt, active, parameters, probe)
+        return fast_rollout(initial, controls, dt, active, self.parameters, probe)
 
-    return rollout, Probe
+    def optimise_stage(
+        self,
+        *,
+        horizons: np.ndarray,
+        initial: np.ndarray,
+        controls: np.ndarray,
+        logit: np.ndarray,
+        task: np.ndarray,
+        alpha: np.ndarray,
+        target: np.ndarray,
+        network_kind: str,
+        network_weights: dict[str, np.ndarray],
+        settings: dict[str, float],
+        iterations: int,
+        check_every: int,
+    ) -> dict[str, np.ndarray] | None:
+        """One stage of the shooting planner (its projected-Adam loop) in C for trajectories sharing one
+        style network (kind "none": no style term); None when the kernel was not built or cannot take
+        this network. ``task`` (B, 2) is ``VacuumBot.task_tensor``'s start and dust x."""
+        if not native.available():
+            return None
+        network = native.LoopNetwork(network_kind, network_weights)
+        if not network.compiled():
+            return None
+        problem = native.LoopProblem(
+            horizons=horizons,
+            initial=initial,
+            controls=controls,
+            logit=logit,
+            dust=np.ascontiguousarray(task[:, 1]),
+            alpha=alpha,
+            target=target,
+            config=stage_config(settings),
+            network=network,
+            parameters=self.parameters,
+        )
+        result = native.optimise(problem, iterations, check_every)
+        return {
+            "controls": result.controls,
+            "logit": result.logit,
+            "best": result.best,
+            "best_g": result.best_g,
+            "found": result.found,
+            "iterations": result.iterations,
+            "converged": result.converged,
+        }
+
+
+def default_rollout(robot: Any) -> tuple[Rollout, type[Probe]]:
+    """The shooting planner's rollout for a VacuumBot (its parameters bound) and the probe class."""
+    return Rollout(robot.parameters), Probe

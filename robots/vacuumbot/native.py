@@ -1,7 +1,11 @@
-"""The compiled VacuumBot rollout (``_rollout.c``), loaded with ctypes; None when it was not built.
+"""The compiled VacuumBot kernel (``_rollout.c``), loaded with ctypes; None when it was not built.
+
+It holds the rollout and its adjoint (``forward``, ``backward``), and the shooting planner's whole
+projected-Adam stage for VacuumBot with the style network by hand (``optimise``; ``objective`` evaluates
+one iterate's loss and gradients, for tests against torch autograd).
 
 ``pip install`` (and so ``make install``) compiles it when a C compiler is present. Set
-``VAD_NATIVE_ROLLOUT=0`` to force the numpy implementation (tests compare the two).
+``VAD_NATIVE_ROLLOUT=0`` to force the numpy rollout and the planner's torch loop (tests compare them).
 """
 
 from __future__ import annotations
@@ -9,6 +13,7 @@ from __future__ import annotations
 import ctypes
 import importlib.machinery
 import os
+from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
@@ -26,6 +31,7 @@ from robots.vacuumbot.model import (
 
 _DOUBLE_P = ctypes.POINTER(ctypes.c_double)
 _BYTE_P = ctypes.POINTER(ctypes.c_uint8)
+_INT64_P = ctypes.POINTER(ctypes.c_int64)
 MAX_COTANGENTS = 8
 
 
@@ -53,6 +59,29 @@ def _load() -> ctypes.CDLL | None:
     library.vb_forward.restype = None
     library.vb_backward.argtypes = [i64, i64, i64, *[_DOUBLE_P] * 5, _BYTE_P, *[_DOUBLE_P] * 3]
     library.vb_backward.restype = None
+    library.vb_objective.argtypes = [
+        i64,
+        i64,
+        _INT64_P,
+        *[_DOUBLE_P] * 8,
+        _INT64_P,
+        *[_DOUBLE_P] * 7,
+    ]
+    library.vb_objective.restype = ctypes.c_int
+    library.vb_optimise.argtypes = [
+        i64,
+        i64,
+        i64,
+        i64,
+        _INT64_P,
+        *[_DOUBLE_P] * 8,
+        _INT64_P,
+        *[_DOUBLE_P] * 5,
+        _BYTE_P,
+        _INT64_P,
+        _BYTE_P,
+    ]
+    library.vb_optimise.restype = ctypes.c_int
     return library
 
 
@@ -79,7 +108,11 @@ def _params(p: VacuumBotParameters) -> np.ndarray:
 
 
 def _ptr(array: np.ndarray) -> ctypes._Pointer:  # type: ignore[type-arg]
-    return array.ctypes.data_as(_BYTE_P if array.dtype == np.uint8 else _DOUBLE_P)
+    if array.dtype == np.uint8:
+        return array.ctypes.data_as(_BYTE_P)
+    if array.dtype == np.int64:
+        return array.ctypes.data_as(_INT64_P)
+    return array.ctypes.data_as(_DOUBLE_P)
 
 
 def _c(array: np.ndarray, dtype: type = np.float64) -> np.ndarray:
@@ -147,3 +180,180 @@ def backward(
         _ptr(grad_dt),
     )
     return grad_controls, grad_dt
+
+
+# ------------------------------------------------------------------------------- the whole loop
+NETWORK_KINDS = {"none": 0, "vad": 1, "cost": 2}
+"""The kernel's codes of the style network kinds (kind "none": no style term)."""
+WEIGHT_ORDER = (
+    "waypoint.weight",
+    "waypoint.bias",
+    "hidden.weight",
+    "hidden.bias",
+    "head.weight",
+    "head.bias",
+)
+MAX_HIDDEN = 64
+
+
+@dataclass(frozen=True)
+class LoopNetwork:
+    """A style network for the kernel: its kind, sizes and weights (the StyleNet parameter names)."""
+
+    kind: str
+    weights: dict[str, np.ndarray]
+
+    def _shapes(self) -> dict[str, tuple[int, ...]] | None:
+        """The parameter shapes the kernel expects for these weights' sizes; None if it cannot take them."""
+        if self.kind not in ("vad", "cost") or "waypoint.weight" not in self.weights:
+            return None
+        if "hidden.weight" not in self.weights:
+            return None
+        hidden, features = np.shape(self.weights["waypoint.weight"])
+        outer = np.shape(self.weights["hidden.weight"])[0]
+        if features != 8 or not (1 <= hidden <= MAX_HIDDEN and 1 <= outer <= MAX_HIDDEN):
+            return None
+        shapes: dict[str, tuple[int, ...]] = {
+            "waypoint.weight": (hidden, 8),
+            "waypoint.bias": (hidden,),
+            "hidden.weight": (outer, 2 * hidden),
+            "hidden.bias": (outer,),
+        }
+        if self.kind == "vad":
+            shapes |= {"head.weight": (3, outer), "head.bias": (3,)}
+        return shapes
+
+    def compiled(self) -> bool:
+        """Whether the kernel takes this network (8 features, at most MAX_HIDDEN units a layer)."""
+        if self.kind == "none":
+            return True
+        shapes = self._shapes()
+        return shapes is not None and all(
+            name in self.weights and np.shape(self.weights[name]) == shape for name, shape in shapes.items()
+        )
+
+    def spec(self) -> tuple[np.ndarray, np.ndarray]:
+        """The kernel's network block: [kind, features, H1, H2] and the weights flattened in its order."""
+        if self.kind == "none":
+            return np.array([0, 8, 0, 0], dtype=np.int64), np.zeros(1)
+        if not self.compiled():
+            raise ValueError("the compiled loop takes 8 features and at most 64 hidden units a layer")
+        hidden, outer = (
+            np.shape(self.weights["waypoint.weight"])[0],
+            np.shape(self.weights["hidden.weight"])[0],
+        )
+        names = WEIGHT_ORDER if self.kind == "vad" else WEIGHT_ORDER[:4]
+        flat = np.concatenate([np.asarray(self.weights[name], dtype=np.float64).ravel() for name in names])
+        return np.array([NETWORK_KINDS[self.kind], 8, hidden, outer], dtype=np.int64), flat
+
+
+NO_NETWORK = LoopNetwork("none", {})
+
+
+@dataclass(frozen=True)
+class LoopProblem:
+    """One stage of the shooting planner for a batch (numpy, float64; see _rollout.c's vb_optimise).
+
+    ``horizons`` (B,) active steps of each trajectory (a prefix of the padded T); ``initial`` (B, 6);
+    ``controls`` (B, T, 3) applied controls to start from; ``logit`` (B,) the time-step logit; ``dust``
+    (B,); ``alpha`` (B,); ``target`` (B, 3); ``config`` the kernel's settings block (18 numbers).
+    """
+
+    horizons: np.ndarray
+    initial: np.ndarray
+    controls: np.ndarray
+    logit: np.ndarray
+    dust: np.ndarray
+    alpha: np.ndarray
+    target: np.ndarray
+    config: np.ndarray
+    network: LoopNetwork
+    parameters: VacuumBotParameters
+
+
+@dataclass(frozen=True)
+class LoopResult:
+    """Per trajectory: the best iterate's applied controls (B, T, 3) and logit (B,), its objective and
+    success value, whether a feasible iterate was found, Adam steps taken, and convergence."""
+
+    controls: np.ndarray
+    logit: np.ndarray
+    best: np.ndarray
+    best_g: np.ndarray
+    found: np.ndarray
+    iterations: np.ndarray
+    converged: np.ndarray
+
+
+def _problem_arrays(problem: LoopProblem) -> tuple[np.ndarray, ...]:
+    return (
+        _c(problem.horizons, np.int64),
+        _c(problem.initial),
+        _c(problem.controls),
+        _c(problem.logit),
+        _c(problem.dust),
+        _c(problem.alpha),
+        _c(problem.target),
+    )
+
+
+def optimise(problem: LoopProblem, iterations: int, check_every: int) -> LoopResult:
+    """Run vb_optimise: the whole projected-Adam stage in C."""
+    assert LIBRARY is not None
+    horizons, initial, controls, logit, dust, alpha, target = _problem_arrays(problem)
+    batch, steps, _ = controls.shape
+    spec, weights = problem.network.spec()
+    best_controls = np.zeros((batch, steps, 3))
+    best_logit, best, best_g = np.empty(batch), np.empty(batch), np.empty(batch)
+    found, converged = np.zeros(batch, dtype=np.uint8), np.zeros(batch, dtype=np.uint8)
+    used = np.zeros(batch, dtype=np.int64)
+    config = _c(problem.config)
+    status = LIBRARY.vb_optimise(
+        batch,
+        steps,
+        iterations,
+        check_every,
+        *(_ptr(a) for a in (horizons, initial, controls, logit, dust, alpha, target)),
+        _ptr(_params(problem.parameters)),
+        _ptr(config),
+        _ptr(spec),
+        _ptr(weights),
+        *(_ptr(a) for a in (best_controls, best_logit, best, best_g, found, used, converged)),
+    )
+    if status != 0:
+        raise ValueError(f"the compiled optimiser refused the problem (status {status})")
+    return LoopResult(
+        best_controls, best_logit, best, best_g, found.astype(bool), used, converged.astype(bool)
+    )
+
+
+def objective(problem: LoopProblem, variables: np.ndarray) -> dict[str, np.ndarray]:
+    """One evaluation by vb_objective at the scaled control variables (B, T, 3) and ``problem.logit``:
+    objective and g (B,), the loss's gradient w.r.t. the variables and the logit, and g's gradient
+    w.r.t. the applied controls and dt. For tests against torch autograd."""
+    assert LIBRARY is not None
+    horizons, initial, _, logit, dust, alpha, target = _problem_arrays(problem)
+    variables = _c(variables)
+    batch, steps, _ = variables.shape
+    spec, weights = problem.network.spec()
+    out = {
+        "objective": np.empty(batch),
+        "g": np.empty(batch),
+        "grad_variables": np.empty((batch, steps, 3)),
+        "grad_logit": np.empty(batch),
+        "grad_g_controls": np.empty((batch, steps, 3)),
+        "grad_g_dt": np.empty(batch),
+    }
+    status = LIBRARY.vb_objective(
+        batch,
+        steps,
+        *(_ptr(a) for a in (horizons, initial, variables, logit, dust, alpha, target)),
+        _ptr(_params(problem.parameters)),
+        _ptr(_c(problem.config)),
+        _ptr(spec),
+        _ptr(weights),
+        *(_ptr(out[name]) for name in out),
+    )
+    if status != 0:
+        raise ValueError(f"the compiled objective refused the problem (status {status})")
+    return out

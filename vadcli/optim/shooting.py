@@ -11,6 +11,11 @@ it. Every trajectory of a batch is optimised at once (Adam's per-parameter steps
 and each keeps the best iterate that satisfies the success constraint. A trajectory that never does is
 returned flagged (``SolveRecord.success`` False, status ``"infeasible"``), never passed off as solved.
 Iteration caps only; no wall-clock caps.
+
+A robot's rollout may run a whole stage in compiled code (``CompiledStage``; VacuumBot's kernel does, with
+the style network by hand): the same loop step for step, so results agree with ``_optimise`` here to
+rounding (a test holds them equal), at microseconds per iteration instead of torch's milliseconds. A
+stage with a style function from outside (``style_override``) always runs here.
 """
 
 from __future__ import annotations
@@ -20,7 +25,7 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 import torch
@@ -316,10 +321,12 @@ def _plan_once(
             progress(done[0], total)
 
     start = time.perf_counter()
-    controls, logit, base_stats = _optimise(
+    compiled_terms = None if style_override is not None else styles
+    controls, logit, base_stats = _stage(
         batch,
         batch.initial_controls,
         batch.initial_logit,
+        None,
         None,
         alphas,
         options,
@@ -330,8 +337,8 @@ def _plan_once(
     base_logit = logit
     style_stats = base_stats
     if style is not None:
-        controls, logit, style_stats = _optimise(
-            batch, controls, logit, style, alphas, options, options.style_iterations, tick
+        controls, logit, style_stats = _stage(
+            batch, controls, logit, style, compiled_terms, alphas, options, options.style_iterations, tick
         )
     wall = time.perf_counter() - start
     with torch.no_grad():
@@ -401,6 +408,132 @@ def _default_rollout(robot: TorchRobot) -> tuple[Callable[..., torch.Tensor], Ca
 
     rollout, probe_factory = resolve(factory)(robot)
     return rollout, probe_factory
+
+
+@runtime_checkable
+class CompiledStage(Protocol):
+    """A rollout that can also run a whole stage of the planner (``_optimise``'s loop, step for step) in
+    compiled code; VacuumBot's does (``robots/vacuumbot/_rollout.c``). ``optimise_stage`` returns None
+    when it cannot (kernel not built, a network it does not take); the planner then runs the loop here."""
+
+    def optimise_stage(
+        self,
+        *,
+        horizons: np.ndarray,
+        initial: np.ndarray,
+        controls: np.ndarray,
+        logit: np.ndarray,
+        task: np.ndarray,
+        alpha: np.ndarray,
+        target: np.ndarray,
+        network_kind: str,
+        network_weights: dict[str, np.ndarray],
+        settings: dict[str, float],
+        iterations: int,
+        check_every: int,
+    ) -> dict[str, np.ndarray] | None: ...
+
+
+def _stage(
+    batch: _Batch,
+    controls: torch.Tensor,
+    logit: torch.Tensor,
+    style: StyleFunction | None,
+    terms: Sequence[StyleTerm | None] | None,
+    alphas: torch.Tensor,
+    options: PlanOptions,
+    iterations: int,
+    tick: Callable[[int], None],
+) -> tuple[torch.Tensor, torch.Tensor, dict[str, np.ndarray]]:
+    """One stage: in the rollout's compiled loop where it has one, else ``_optimise`` here.
+
+    ``terms`` are the style terms of the stage (None for the base stage); a stage with a ``style`` but no
+    ``terms`` (a style function given from outside) always runs here."""
+    if isinstance(batch.rollout, CompiledStage) and (style is None or terms is not None):
+        result = _compiled_stage(batch, batch.rollout, controls, logit, terms, alphas, options, iterations)
+        if result is not None:
+            tick(iterations)
+            return result
+    return _optimise(batch, controls, logit, style, alphas, options, iterations, tick)
+
+
+def _compiled_stage(
+    batch: _Batch,
+    rollout: CompiledStage,
+    controls: torch.Tensor,
+    logit: torch.Tensor,
+    terms: Sequence[StyleTerm | None] | None,
+    alphas: torch.Tensor,
+    options: PlanOptions,
+    iterations: int,
+) -> tuple[torch.Tensor, torch.Tensor, dict[str, np.ndarray]] | None:
+    """The stage in the rollout's kernel, one call per style network of the batch; None if it cannot."""
+    size = controls.shape[0]
+    groups: dict[str, tuple[str, dict[str, np.ndarray], list[int]]] = {}
+    targets = np.zeros((size, 3))
+    alpha = alphas.numpy()
+    for index in range(size):
+        term = None if terms is None else terms[index]
+        if term is None or alpha[index] == 0.0:
+            groups.setdefault("none", ("none", {}, []))[2].append(index)
+            continue
+        key = weights_hash(term.weights) + term.architecture.kind
+        groups.setdefault(key, (term.architecture.kind, term.weights, []))[2].append(index)
+        if term.target is not None:
+            targets[index] = np.asarray(term.target, dtype=np.float64)
+    low, high = batch.log_low, batch.log_high
+    exponents, weights = batch.exponents.tolist(), batch.projection_weights.tolist()
+    settings = {
+        "nominal_dt": batch.nominal_dt,
+        "log_dt_low": low,
+        "log_dt_high": high,
+        "exponent_x": exponents[0],
+        "exponent_theta": exponents[1],
+        "exponent_y": exponents[2],
+        "projection_x": weights[0],
+        "projection_theta": weights[1],
+        "projection_y": weights[2],
+        "learning_rate": options.learning_rate,
+        "dt_learning_rate": options.dt_learning_rate,
+        "penalty": options.penalty,
+        "success_margin": options.success_margin,
+        "relative_tolerance": options.relative_tolerance,
+    }
+    horizons = np.asarray(batch.horizons, dtype=np.int64)
+    initial, start, start_logit = batch.initial.numpy(), controls.numpy(), logit.numpy()
+    task = batch.task_tensor.numpy()
+    best_controls = np.zeros(start.shape)
+    best_logit = np.empty(size)
+    stats = {
+        "best": np.empty(size),
+        "best_g": np.empty(size),
+        "found": np.zeros(size, dtype=bool),
+        "iterations": np.zeros(size, dtype=np.int64),
+        "converged": np.zeros(size, dtype=bool),
+    }
+    for kind, network_weights, indices in groups.values():
+        rows = np.asarray(indices)
+        result = rollout.optimise_stage(
+            horizons=horizons[rows],
+            initial=initial[rows],
+            controls=start[rows],
+            logit=start_logit[rows],
+            task=task[rows],
+            alpha=alpha[rows],
+            target=targets[rows],
+            network_kind=kind,
+            network_weights=network_weights,
+            settings=settings,
+            iterations=iterations,
+            check_every=options.check_every,
+        )
+        if result is None:
+            return None
+        best_controls[rows] = result["controls"]
+        best_logit[rows] = result["logit"]
+        for name in stats:
+            stats[name][rows] = result[name]
+    return torch.from_numpy(best_controls), torch.from_numpy(best_logit), stats
 
 
 class _Adam:
