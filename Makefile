@@ -4,7 +4,6 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 DEV_STAMP := $(VENV)/.installed-dev
-export PYTHONDONTWRITEBYTECODE := 1
 
 .PHONY: install demo test test-all lint format bench default-models clean browser
 
