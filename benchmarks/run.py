@@ -7,11 +7,12 @@ on one thread (the optimiser's work is many small operations, where more threads
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import platform
 import statistics
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import numpy as np
@@ -21,6 +22,15 @@ from rich.table import Table
 
 RELEASE_SECONDS_PER_TRAJECTORY = 7.0
 """The authors' release, measured on one core of this kind of machine (anchor study §2.4)."""
+
+
+def _load() -> str:
+    """The 1-minute load average (2 means both cores of the benchmark machine busy)."""
+    try:
+        with open("/proc/loadavg") as handle:
+            return handle.read().split()[0]
+    except OSError:
+        return "unknown"
 
 
 def timed(function: Callable[[], Any], repeats: int) -> tuple[list[float], Any]:
@@ -94,9 +104,11 @@ def bench_vacuumbot(repeats: int, console: Console, pymunk_batches: int = 0) -> 
     for column in ("method", "median s", "p90 s", "runs", "iterations"):
         train_table.add_column(column, justify="right")
     for method in ("ours", "sep-all"):
-        times, result = timed(
-            lambda method=method: train.run(sessions, train.TrainOptions(method=method)), repeats
-        )
+
+        def train_once(method: str = method) -> Any:
+            return train.run(sessions, train.TrainOptions(method=method))
+
+        times, result = timed(train_once, repeats)
         nets = result.model.training["networks"]
         iterations = "/".join(str(n["iterations"]) for n in nets.values())
         train_table.add_row(
@@ -120,8 +132,8 @@ def bench_vacuumbot(repeats: int, console: Console, pymunk_batches: int = 0) -> 
     dt = torch.full((20,), 0.2, dtype=torch.float64)
     from robots.vacuumbot import native
 
-    def fast(*args: Any) -> Any:
-        return fast_rollout(*args, robot.parameters)
+    def fast(initial: Any, controls: Any, dt: Any, active: Any) -> Any:
+        return fast_rollout(initial, controls, dt, active, robot.parameters)
 
     compiled = native.LIBRARY
     cases: list[tuple[str, Any, Any]] = [
@@ -150,6 +162,216 @@ def bench_vacuumbot(repeats: int, console: Console, pymunk_batches: int = 0) -> 
     console.print(rollout_table)
 
 
+@contextlib.contextmanager
+def _planner_loop(name: str) -> Iterator[None]:
+    """Plan with one of the shooting planner's loops (``PLANNER_LOOPS``) inside the block."""
+    from robots.vacuumbot import native
+    from vadcli.optim import shooting
+
+    compiled_stage, library = shooting._compiled_stage, native.LIBRARY
+    try:
+        if name != "compiled loop":
+            shooting._compiled_stage = lambda *args, **kwargs: None  # type: ignore[assignment]
+        if name == "torch loop, numpy rollout":
+            native.LIBRARY = None
+        yield
+    finally:
+        shooting._compiled_stage, native.LIBRARY = compiled_stage, library
+
+
+PLANNER_LOOPS = ("compiled loop", "torch loop, compiled rollout", "torch loop, numpy rollout")
+"""The whole projected-Adam loop in _rollout.c (the default since issue 16); the loop in torch around the
+compiled rollout (before); and without any kernel (the fallback where _rollout.c was not built)."""
+
+
+def _requests(robot: Any, model: Any, count: int, seed: int) -> tuple[list[Any], list[Any]]:
+    """``count`` random tasks with uniform random targets (as a first round of queries)."""
+    from vadcli import defaults
+    from vadcli.model.records import style_term
+    from vadcli.types import VAD
+
+    rng = np.random.default_rng(seed)
+    tasks = [robot.sample_task(rng) for _ in range(count)]
+    terms = [style_term(model, VAD.from_array(rng.uniform(-1, 1, 3)), defaults.ALPHA) for _ in tasks]
+    return tasks, terms
+
+
+def bench_vacuumbot_loop(repeats: int, console: Console) -> None:
+    """In-process optimisation time of one trajectory and of a batch of 20 (three starts each, as the
+    commands plan), the planner's loops interleaved in one run; CPU seconds beside wall-clock seconds,
+    since the machine is shared."""
+    from robots.vacuumbot import VacuumBot, native
+    from vadcli import defaults
+    from vadcli.default_models import load_default_model
+    from vadcli.optim.shooting import PlanOptions, plan
+
+    robot: Any = VacuumBot()
+    model = load_default_model("vacuumbot")
+    options = PlanOptions(restarts=defaults.RESTARTS)
+    loops = PLANNER_LOOPS[:2] if native.LIBRARY is not None else PLANNER_LOOPS[2:]
+    table = Table(
+        title="VacuumBot planner, in-process (trained default model, 3 starts, ≤ 100 + 300 iterations)"
+    )
+    for column in ("loop", "trajectories", "median s", "p90 s", "median CPU s", "runs", "ms / trajectory"):
+        table.add_column(column, justify="right")
+    times: dict[tuple[str, int], list[tuple[float, float]]] = {
+        (name, n): [] for name in loops for n in (1, 20)
+    }
+    console.print(f"[dim]load average before: {_load()}[/dim]")
+    for run in range(repeats):
+        for count in (1, 20):
+            tasks, terms = _requests(robot, model, count, seed=11 + run)
+            for name in loops:
+                with _planner_loop(name):
+                    start, cpu = time.perf_counter(), time.process_time()
+                    plan(robot, tasks, terms, options)
+                    times[(name, count)].append((time.perf_counter() - start, time.process_time() - cpu))
+    for (name, count), values in times.items():
+        wall = [w for w, _ in values]
+        median = statistics.median(wall)
+        table.add_row(
+            name,
+            str(count),
+            f"{median:.3f}",
+            f"{p90(wall):.3f}",
+            f"{statistics.median(c for _, c in values):.3f}",
+            str(len(values)),
+            f"{1000 * median / count:.1f}",
+        )
+    console.print(table)
+    console.print(f"[dim]load average after: {_load()}[/dim]")
+
+
+def bench_vacuumbot_quality(console: Console, tasks_per_emotion: int = 8) -> None:
+    """Style error on generated emotions: the six evaluation emotions on the same fixed tasks, with the
+    trained default model and an untrained one, planned by each loop; mean squared distance between the
+    target and what the simulated human perceives, planned success and pymunk execution."""
+    from lexicon.emotions import EVALUATION_EMOTIONS
+    from robots.vacuumbot import VacuumBot, native
+    from vadcli import defaults
+    from vadcli.default_models import load_default_model
+    from vadcli.model.records import style_term, untrained_model
+    from vadcli.optim.shooting import PlanOptions, plan
+    from vadcli.sim.vacuumbot_world import execute
+
+    robot: Any = VacuumBot()
+    rng = np.random.default_rng(123)
+    tasks = [robot.sample_task(rng) for _ in range(tasks_per_emotion)]
+    models = (
+        ("trained (default model)", load_default_model("vacuumbot")),
+        ("untrained", untrained_model(robot, 1)),
+    )
+    options = PlanOptions(restarts=defaults.RESTARTS)
+    table = Table(
+        title=f"Generated emotions: 6 evaluation emotions x {tasks_per_emotion} fixed tasks "
+        "(style error: mean squared distance target - perceived VAD)"
+    )
+    for column in (
+        "model",
+        "loop",
+        "style error",
+        "planned ok",
+        "pymunk ok",
+        "largest state difference to the first",
+    ):
+        table.add_column(column, justify="right")
+    loops = PLANNER_LOOPS[:2] if native.LIBRARY is not None else PLANNER_LOOPS[2:]
+    console.print(f"[dim]load average before: {_load()}[/dim]")
+    for model_name, model in models:
+        batch = [task for task in tasks for _ in EVALUATION_EMOTIONS]
+        terms = [
+            style_term(model, vad, defaults.ALPHA) for _ in tasks for vad in EVALUATION_EMOTIONS.values()
+        ]
+        reference: list[Any] | None = None
+        for loop_name in loops:
+            with _planner_loop(loop_name):
+                result = plan(robot, batch, terms, options)
+                errors = [
+                    float(np.mean((robot.perceive(t).as_array() - np.asarray(term.target)) ** 2))
+                    for t, term in zip(result, terms, strict=True)
+                ]
+                planned = sum(1 for t in result if t.solve is not None and t.solve.success)
+                executed = sum(1 for t in result if execute(t).reached_dust)
+                difference = "-"
+                if reference is not None:
+                    pairs = zip(result, reference, strict=True)
+                    difference = f"{max(float(np.abs(a.states - b.states).max()) for a, b in pairs):.1e}"
+                reference = reference or result
+                total = len(result)
+                table.add_row(
+                    model_name,
+                    loop_name,
+                    f"{np.mean(errors):.4f}",
+                    f"{planned}/{total}",
+                    f"{executed}/{total}",
+                    difference,
+                )
+    console.print(table)
+
+
+def bench_training(repeats: int, console: Console) -> None:
+    """Training 80 labels (4 rounds x 20 ``eval`` queries, as the experiment makes them): each way of
+    training, one network at a time against batched (``vadcli.model.batched``), medians of ``repeats``."""
+    from tests.helpers import FAST
+    from vadcli.commands import label, query, train
+    from vadcli.planning import PlanSettings
+
+    console.print("[dim]preparing: 4 rounds x 20 eval queries, simulated labels (not timed)…[/dim]")
+    sessions: list[Any] = []
+    for r in range(4):
+        options = query.QueryOptions(batch=20, strategy="eval", seed=0, round=r, plan=PlanSettings(**FAST))
+        sessions.append(label.run_simulated(query.run(sessions, options), label.LabelOptions()))
+    with open("/proc/loadavg") as handle:
+        load = handle.read().split()[0]
+    table = Table(
+        title=f"Training on 80 labels: one network at a time vs batched (load {load} at start; "
+        "the two alternate run by run, so both see the same load; CPU s = this process's CPU time)"
+    )
+    for column in (
+        "case",
+        "networks",
+        "sequential s",
+        "batched s",
+        "speed-up",
+        "sequential CPU s",
+        "batched CPU s",
+        "iterations (seq / batched)",
+    ):
+        table.add_column(column, justify="right")
+    for name, method, ensemble in (
+        ("SEP, N = 6", "sep", 1),
+        ("SEP-ALL, N = 6", "sep-all", 1),
+        ("ours, ensemble K = 5", "ours", 5),
+        ("ours, K = 1 (one network: never batched)", "ours", 1),
+    ):
+        wall: dict[bool, list[float]] = {False: [], True: []}
+        cpu: dict[bool, list[float]] = {False: [], True: []}
+        iterations: dict[bool, str] = {}
+        for _ in range(repeats):
+            for batched in (False, True):
+                settings = train.TrainOptions(method=method, ensemble=ensemble, batched=batched)
+                start, start_cpu = time.perf_counter(), time.process_time()
+                model = train.run(sessions, settings).model
+                wall[batched].append(time.perf_counter() - start)
+                cpu[batched].append(time.process_time() - start_cpu)
+                assert model is not None
+                nets = model.training["networks"]
+                iterations[batched] = "/".join(str(n["iterations"]) for n in nets.values())
+        medians = {b: statistics.median(wall[b]) for b in wall}
+        cpu_medians = {b: statistics.median(cpu[b]) for b in cpu}
+        table.add_row(
+            name,
+            str(len(iterations[False].split("/"))),
+            f"{medians[False]:.2f}",
+            f"{medians[True]:.2f}",
+            f"{medians[False] / medians[True]:.1f}x",
+            f"{cpu_medians[False]:.2f}",
+            f"{cpu_medians[True]:.2f}",
+            f"{iterations[False]} / {iterations[True]}",
+        )
+    console.print(table)
+
+
 def bench_optional(console: Console, module_name: str, repeats: int) -> None:
     try:
         module = importlib.import_module(module_name)
@@ -175,7 +397,7 @@ def main() -> None:
         help="VacuumBot: batches checked in pymunk (more than --repeats)",
     )
     parser.add_argument(
-        "--only", choices=("cli", "labeller", "vacuumbot", "cassie", "language"), default=None
+        "--only", choices=("cli", "labeller", "vacuumbot", "training", "cassie", "language"), default=None
     )
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -188,7 +410,11 @@ def main() -> None:
     if args.only in (None, "labeller"):
         bench_optional(console, "benchmarks.bench_labeller", args.repeats)
     if args.only in (None, "vacuumbot"):
+        bench_vacuumbot_loop(args.repeats, console)
+        bench_vacuumbot_quality(console)
         bench_vacuumbot(args.repeats, console, args.pymunk_batches)
+    if args.only in (None, "training"):
+        bench_training(args.repeats, console)
     if args.only in (None, "cassie"):
         bench_optional(console, "benchmarks.bench_cassie", args.repeats)
     if args.only in (None, "language"):

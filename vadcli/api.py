@@ -200,7 +200,8 @@ def query(
     model: a session holding a trained model (default: an untrained network, as in round 1).
     labels: the label sessions so far (the ``active`` strategy covers what they leave out; the round
     defaults to one more than theirs). robot: default the inputs' robot, else ``vacuumbot``.
-    strategy: ``uniform``, ``active``, ``kmeans`` or ``eval``. alpha / base_iterations /
+    strategy: ``uniform``, ``active``, ``kmeans``, ``eval``, ``disagreement`` or ``info-gain`` (the last
+    two read the model's ensemble). alpha / base_iterations /
     style_iterations (or ``plan=PlanSettings(...)``): the planner's settings (defaults 1000, 100, 300).
     """
     from vadcli.commands import query as command
@@ -275,6 +276,10 @@ def train(
     learning_rate: float = 1e-2,
     l1: float = 2e-4,
     emotions: int = 6,
+    ensemble: int = 1,
+    prior: SessionLike | Sequence[SessionLike] | None = None,
+    adapt: str = "finetune",
+    prior_weight: float = 0.1,
     seed: int = 0,
     quiet: bool = False,
     report: Reporter | None = None,
@@ -283,6 +288,9 @@ def train(
 
     method: ``ours``, ``sep`` or ``sep-all``. iterations: the cap of full-batch Adam (training also stops
     when the loss fell by less than 0.01 % over 100 iterations). emotions: SEP's evaluation emotions.
+    ensemble: K networks (ours). prior: a session holding a population model, or label sessions to
+    train one on, adapted to these labels as ``adapt`` (``finetune``, pulled towards the prior with
+    ``prior_weight``, or ``head``) says.
     """
     from vadcli.commands import train as command
     from vadcli.seeding import check_seed
@@ -296,9 +304,18 @@ def train(
         l1=l1,
         seed=seed,
         evaluation_emotions=emotions,
+        ensemble=ensemble,
+        adapt=adapt,
+        prior_weight=prior_weight,
     )
-    session = command.run([source.session for source in inputs], options, report=_reporter(quiet, report))
-    return _stamped(session, "train", inputs)
+    reporter = _reporter(quiet, report)
+    priors = [_open(source) for source in _many(prior, "prior")] if prior is not None else []
+    record = None
+    if priors:
+        pairs = [(source.where, source.session) for source in priors]
+        record = command.population_prior(pairs, options, report=reporter)
+    session = command.run([source.session for source in inputs], options, report=reporter, prior=record)
+    return _stamped(session, "train", [*inputs, *priors])
 
 
 def generate(

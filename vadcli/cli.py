@@ -6,7 +6,14 @@ back end when it runs. Every VadError becomes one ``error: ...`` line on stderr 
 
 from __future__ import annotations
 
+import os
 import sys
+
+# numpy's OpenBLAS starts a thread per core and spins them; for the small products vad asks of it (the
+# sentence model's encoder, the adapter merge) one thread is faster, and far faster on a busy machine
+# (a short sentence 0.17 s instead of 1.4 s with both cores loaded). Set before numpy is imported; a
+# user's own setting wins.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
@@ -100,7 +107,13 @@ def query(
         list[str] | None, typer.Option("--labels", help="Label files so far (repeatable).")
     ] = None,
     batch: Annotated[int, typer.Option(help="Number of queries.")] = 20,
-    strategy: Annotated[str, typer.Option(help="uniform | active | kmeans | eval")] = "active",
+    strategy: Annotated[
+        str,
+        typer.Option(
+            help="uniform | active | kmeans | eval | disagreement | info-gain "
+            "(the last two need a --model trained with --ensemble K > 1)"
+        ),
+    ] = "active",
     round_index: Annotated[
         int | None, typer.Option("--round", help="Round number (default: from labels).")
     ] = None,
@@ -188,6 +201,14 @@ def label(
     session_file: Annotated[str, typer.Argument(help="Session with queries ('-' for stdin).")],
     output: Output,
     simulated: Annotated[bool, typer.Option("--simulated", help="Label with the simulated human.")] = False,
+    teacher: Annotated[
+        str | None,
+        typer.Option(
+            help="With --simulated: which simulated teacher answers, e.g. paper, noisy:sigma=0.5+slider7, "
+            "peak-end, coupled:weight=0.4 (docs/teachers.md)."
+        ),
+    ] = None,
+    teacher_seed: Annotated[int, typer.Option(help="Seed of the teacher's noise and lapses.")] = 0,
     from_csv: Annotated[
         Path | None, typer.Option("--from-csv", help="Import labels from a CSV file.")
     ] = None,
@@ -224,6 +245,14 @@ def label(
 
     if simulated and from_csv is not None:
         raise InvalidOptionError("choose one labeller: --simulated, --from-csv FILE, or neither (a person)")
+    chosen_teacher = None
+    if teacher is not None:
+        from vadcli.seeding import check_seed
+        from vadcli.teachers import parse_teacher
+
+        if not simulated:
+            raise InvalidOptionError("--teacher names a simulated teacher: use it with --simulated")
+        chosen_teacher = parse_teacher(teacher, check_seed(teacher_seed, "--teacher-seed"))
     check_output(output, [session_file])
     if not simulated and from_csv is None:
         from vadcli.labeller import label_interactive
@@ -247,7 +276,7 @@ def label(
     loaded = load([session_file])[0]
     if simulated:
         options = LabelOptions(labeller=labeller or "simulated-human", relabel=relabel)
-        result = run_simulated(loaded.session, options, report=report)
+        result = run_simulated(loaded.session, options, teacher=chosen_teacher, report=report)
     else:
         assert from_csv is not None
         options = LabelOptions(labeller=labeller or "csv-import", relabel=relabel)
@@ -275,6 +304,8 @@ def _text_to_vad_or_none() -> Any:
     epilog=_examples(
         "vad train l1.h5 l2.h5 -o m2.h5",
         "vad train l1.h5 --method sep --emotions 6 -o sep.h5",
+        "vad train l1.h5 l2.h5 --ensemble 5 -o m2.h5",
+        "vad train mine.h5 --prior population.h5 -o personal.h5",
     )
 )
 def train(
@@ -285,6 +316,26 @@ def train(
     learning_rate: Annotated[float, typer.Option(help="Adam learning rate.")] = 1e-2,
     l1: Annotated[float, typer.Option(help="L1 weight regularisation.")] = 2e-4,
     emotions: Annotated[int, typer.Option(help="Evaluation emotions for SEP (2, 4 or 6).")] = 6,
+    ensemble: Annotated[
+        int, typer.Option(help="Members of an ensemble (ours): K > 1 gives `vad predict` a spread.")
+    ] = 1,
+    prior: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--prior",
+            help="A population model (a model file), or other people's label files (repeatable, pooled; "
+            "a population model is trained on them first), to adapt to these labels.",
+        ),
+    ] = None,
+    adapt: Annotated[
+        str, typer.Option(help="With --prior: finetune (all weights, pulled to the prior) | head.")
+    ] = "finetune",
+    prior_weight: Annotated[
+        float, typer.Option(help="With --prior and --adapt finetune: weight of the pull to the prior.")
+    ] = 0.1,
+    sequential: Annotated[
+        bool, typer.Option(help="Train SEP networks / ensemble members one at a time, not batched.")
+    ] = False,
     seed: Seed = 0,
     as_json: AsJson = False,
     quiet: Quiet = False,
@@ -294,9 +345,7 @@ def train(
     from vadcli.seeding import check_seed
 
     check_seed(seed)
-    check_output(output, label_files, as_json)
-    report = reporter(quiet)
-    loaded = load(label_files)
+    check_output(output, [*label_files, *(prior or [])], as_json)
     options = TrainOptions(
         method=method,
         iterations=iterations,
@@ -304,9 +353,21 @@ def train(
         l1=l1,
         seed=seed,
         evaluation_emotions=emotions,
+        ensemble=ensemble,
+        batched=not sequential,
+        adapt=adapt,
+        prior_weight=prior_weight,
     )
-    session = run([f.session for f in loaded], options, report=report)
-    write(session, output, label_files, loaded)
+    report = reporter(quiet)
+    loaded = load(label_files)
+    prior_files = load(prior or [])
+    prior_model = None
+    if prior_files:
+        from vadcli.commands.train import population_prior
+
+        prior_model = population_prior([(f.path, f.session) for f in prior_files], options, report=report)
+    session = run([f.session for f in loaded], options, report=report, prior=prior_model)
+    write(session, output, [*label_files, *(prior or [])], [*loaded, *prior_files])
     assert session.model is not None
     training = dict(session.model.training)
     if as_json:
@@ -619,11 +680,13 @@ def _mount_sub_apps() -> None:
     from vadcli import cli_eval, cli_export, cli_model
     from vadcli.cli_lexicon import lexicon_app
     from vadcli.cli_lm import lm_app
+    from vadcli.cli_study import study_app
 
     app.add_typer(lexicon_app, name="lexicon", help="Word lexicons: look up words, add NRC or CSV files.")
     cli_eval.register(app)
     cli_export.register(app)
     cli_model.register(app)
+    app.add_typer(study_app, name="study", help="Browser studies with many participants (docs/study.md).")
     plain_metavars(app)
     app.add_typer(lm_app, name="lm", help="The EmoBank-tuned sentence model: train, evaluate, baselines.")
 

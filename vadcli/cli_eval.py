@@ -181,7 +181,12 @@ def experiment(
         str, typer.Option("--output", "-o", help="Results file (.h5); with --plot, the figure to draw.")
     ],
     plot: Annotated[
-        str | None, typer.Option("--plot", help="Redraw the figure of this results file (runs nothing).")
+        str | None,
+        typer.Option(
+            "--plot",
+            help="Redraw the figure of this results file (runs nothing); several, comma-separated: "
+            "one figure comparing them (their teachers, strategies, ...).",
+        ),
     ] = None,
     methods: Annotated[str, typer.Option(help="Methods, comma-separated.")] = "ours,sep,sep-all",
     emotions: Annotated[str, typer.Option(help="Values of N, comma-separated (2, 4, 6).")] = "2,4,6",
@@ -197,6 +202,32 @@ def experiment(
     style_iterations: StyleIterations = defaults.STYLE_ITERATIONS,
     train_iterations: Annotated[int, typer.Option(help="Training iteration cap per network.")] = 3000,
     robot: Annotated[str, typer.Option(help="Robot name (vacuumbot, cassie).")] = "vacuumbot",
+    teacher: Annotated[
+        str,
+        typer.Option(
+            help="Simulated teacher who labels the queries, e.g. paper, noisy:sigma=0.5+slider7, "
+            "peak-end+coupled (docs/teachers.md); scored against its noiseless perception."
+        ),
+    ] = "paper",
+    strategy: Annotated[
+        str, typer.Option(help="How query targets are chosen (eval: the N emotions, as the paper).")
+    ] = "eval",
+    ensemble: Annotated[int, typer.Option(help="Style networks K trained together (ours).")] = 1,
+    personal: Annotated[
+        bool,
+        typer.Option(
+            "--personal",
+            help="Start every run from a population prior trained on five other teachers' labels.",
+        ),
+    ] = False,
+    population: Annotated[
+        list[str] | None,
+        typer.Option(help="A population teacher (repeat the option); implies --personal."),
+    ] = None,
+    population_queries: Annotated[
+        int, typer.Option(help="Trajectories each population teacher labels.")
+    ] = 60,
+    adapt: Annotated[str, typer.Option(help="How the prior adapts: finetune | head.")] = "finetune",
     executor: Annotated[str, typer.Option(help="process | serial | ray")] = "process",
     workers: Annotated[int, typer.Option(help="Worker processes (0: every local core).")] = 0,
     address: Annotated[
@@ -225,6 +256,7 @@ def experiment(
         return
     from vadcli.commands.experiment import ExperimentConfig, RunSettings
     from vadcli.seeding import check_seed
+    from vadcli.teachers import DEFAULT_POPULATION
 
     check_seed(seed)
     if seeds <= 0:
@@ -241,6 +273,12 @@ def experiment(
             reuse=reuse,
             plan=plan_settings(alpha, base_iterations, style_iterations),
             train_iterations=train_iterations,
+            teacher=teacher,
+            strategy=strategy,
+            ensemble=ensemble,
+            population=tuple(population or (DEFAULT_POPULATION if personal else ())),
+            population_queries=population_queries,
+            adapt=adapt,
         ),
     )
     target = Path(output)
@@ -375,12 +413,22 @@ def run_experiment(
 def _redraw(results_path: str, figure_path: Path, report: Any, as_json: bool) -> None:
     from vadcli.commands.experiment import final_table, read_results
     from vadcli.errors import InvalidOptionError
-    from vadcli.experiment_plot import draw_figure
+    from vadcli.experiment_plot import draw_comparison, draw_figure
 
     if figure_path.suffix.lower() not in FIGURE_SUFFIXES:
         raise InvalidOptionError(
             f"{figure_path}: with --plot, -o is the figure ({', '.join(FIGURE_SUFFIXES)})"
         )
+    paths = _parse_list(results_path, "--plot", str) if "," in results_path else (results_path,)
+    if len(paths) > 1:
+        files = [(path, read_results(path)) for path in paths]
+        lines = draw_comparison(files, figure_path)
+        if as_json:
+            emit_json({"figure": str(figure_path), "lines": lines})
+            return
+        report.info(f"{len(paths)} results files → {figure_path}")
+        report.show(_comparison_table(lines))
+        return
     contents = read_results(results_path)
     results = list(contents.results.values())
     draw_figure(results, figure_path)
@@ -428,4 +476,26 @@ def _final_table(rows: list[dict[str, Any]], title: str) -> Any:
         f"after {'/'.join(map(str, queries))} queries; mean ± standard error over "
         f"{'/'.join(map(str, seeds))} seeds; reached: fraction of trajectories that reach the goal"
     )
+    return table
+
+
+def _comparison_table(lines: list[dict[str, Any]]) -> Any:
+    from rich.table import Table
+    from rich.text import Text
+
+    from vadcli.console import printable
+
+    table = Table(title="final metrics", title_justify="left")
+    for column in ("N", "line", "labels", "Quality", "Top-1", "Top-2", "seeds"):
+        table.add_column(column, justify="left" if column == "line" else "right")
+    for row in lines:
+        table.add_row(
+            str(row["emotions"]),
+            Text(printable(row["label"])),
+            str(row["queries"]),
+            _format(row.get("quality"), row.get("quality_se")),
+            _format(row.get("top1"), row.get("top1_se")),
+            _format(row.get("top2"), row.get("top2_se")),
+            str(row["seeds"]),
+        )
     return table

@@ -42,6 +42,7 @@ from vadcli.types import VAD, FloatArray, Task, Trajectory
 
 if TYPE_CHECKING:
     from robots.base import Robot
+    from vadcli.teachers import Teacher
 
 QUALITY_CHANCE = 4.0
 LIKERT_LOW, LIKERT_HIGH = 1.0, 7.0
@@ -127,15 +128,27 @@ class Evaluator(Protocol):
 
 
 class SimulatedEvaluator:
-    """The robot's simulated human (``perceive``) answering with the formulas of SPEC §6."""
+    """The robot's simulated human (``perceive``) answering with the formulas of SPEC §6.
+
+    With a ``teacher`` (``vadcli.teachers``) it answers with that teacher's *noiseless* perception, the
+    person's true notion of the motion: the teacher's noise, slider, lapses and range affect what the
+    model learns from its labels, never the yardstick it is scored with.
+    """
 
     name = "simulated-human"
 
-    def __init__(self, robot: Robot, emotions: Mapping[str, VAD] | None = None) -> None:
+    def __init__(
+        self, robot: Robot, emotions: Mapping[str, VAD] | None = None, teacher: Teacher | None = None
+    ) -> None:
         self.robot = robot
         self.emotions = dict(EVALUATION_EMOTIONS if emotions is None else emotions)
+        self.teacher = teacher
+        if teacher is not None:
+            self.name = f"teacher:{teacher.perception_name}"
 
     def perceive(self, trajectory: Trajectory) -> VAD:
+        if self.teacher is not None:
+            return self.teacher.perceive(self.robot, trajectory)
         return self.robot.perceive(trajectory)
 
     def _target(self, name: str) -> VAD:

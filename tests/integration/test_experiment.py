@@ -115,9 +115,9 @@ def test_run_one_and_vad_query_pick_queries_with_the_one_function(monkeypatch: p
     calls: list[tuple[int, int | None]] = []
     choose = query.choose
 
-    def spy(labels: Any, options: query.QueryOptions) -> Any:
+    def spy(labels: Any, options: query.QueryOptions, model: Any = None, **keywords: Any) -> Any:
         calls.append((len(labels), options.round))
-        return choose(labels, options)
+        return choose(labels, options, model, **keywords)
 
     monkeypatch.setattr(query, "choose", spy)
     spec = RunSpec("ours", 2, 5, RunSettings.from_dict({**TINY.as_dict(), "rounds": 2}))

@@ -6,7 +6,8 @@ Layers, lowest first; a module may import its own layer and the ones below, neve
 1. data and mathematics: ``vadcli.session``, ``robots``, ``lexicon``, ``vadcli.queries``
 2. engines: ``vadcli.model``, ``vadcli.optim``, ``vadcli.sim``, ``vadcli.render``, ``vadcli.registry``,
    ``vadcli.executors``
-3. seams: ``vadcli.planning``, ``vadcli.evaluation``, ``vadcli.exports``, ``vadcli.labeller``
+3. seams: ``vadcli.planning``, ``vadcli.evaluation``, ``vadcli.exports``, ``vadcli.labeller``,
+   ``vadcli.teachers``
 4. commands: ``vadcli.commands``, ``vadcli.default_models``, ``vadcli.experiment_plot``
 5. interfaces: ``vadcli.api``, the CLI modules (``vadcli.cli*``, ``vadcli.__main__``)
 
@@ -33,10 +34,10 @@ LAYERS: tuple[tuple[str, ...], ...] = (
      "vadcli.console"),
     ("vadcli.session", "robots", "lexicon", "vadcli.queries"),
     ("vadcli.model", "vadcli.optim", "vadcli.sim", "vadcli.render", "vadcli.registry", "vadcli.executors"),
-    ("vadcli.planning", "vadcli.evaluation", "vadcli.exports", "vadcli.labeller"),
-    ("vadcli.commands", "vadcli.default_models", "vadcli.experiment_plot"),
+    ("vadcli.planning", "vadcli.evaluation", "vadcli.exports", "vadcli.labeller", "vadcli.teachers"),
+    ("vadcli.commands", "vadcli.default_models", "vadcli.experiment_plot", "vadcli.study"),
     ("vadcli.api", "vadcli.cli", "vadcli.cli_common", "vadcli.cli_eval", "vadcli.cli_lexicon",
-     "vadcli.cli_lm", "vadcli.cli_export", "vadcli.cli_model", "vadcli.__main__"),
+     "vadcli.cli_lm", "vadcli.cli_export", "vadcli.cli_model", "vadcli.cli_study", "vadcli.__main__"),
 )  # fmt: skip
 
 

@@ -59,11 +59,14 @@ from vadcli.session.model import (
     record_from_dict,
 )
 from vadcli.session.schema import CURVE_METRICS, EMOTION_METRICS, run_key
+from vadcli.teachers import DEFAULT_TEACHER
 
 if TYPE_CHECKING:
     from robots.base import Robot
     from vadcli.commands.query import QueryOptions
+    from vadcli.queries import QueryTarget
     from vadcli.session.model import ModelRecord, Session, StoredTrajectory
+    from vadcli.types import Task
 
 EMOTION_COUNTS = (2, 4, 6)
 CSV_COLUMNS = ("method", "emotions", "seed", "round", "queries", "emotion", "metric", "value", "chance")
@@ -87,13 +90,41 @@ class RunSettings:
     train_iterations: int = 3000
     robot: str = "vacuumbot"
     combine_batches: bool = True
+    teacher: str = DEFAULT_TEACHER
+    """Who labels the queries (``vadcli.teachers``, its canonical name); each run's teacher is seeded
+    with the run's seed, and the evaluator scores against this teacher's noiseless perception."""
+    strategy: str = "eval"
+    """How each round's query targets are chosen (``vadcli.queries.STRATEGIES``)."""
+    ensemble: int = 1
+    """K style networks trained together (ours); the uncertainty strategies use their disagreement."""
+    population: tuple[str, ...] = ()
+    """Personal mode: the other teachers whose pooled labels train a population prior, which the run
+    starts from and adapts to its teacher's labels. Empty: every run starts from scratch."""
+    population_queries: int = 60
+    """Personal mode: trajectories every population teacher labels (planned for uniform random targets,
+    each batch of ``batch`` with a different untrained network)."""
+    adapt: str = "finetune"
+    """Personal mode: how the prior adapts (``vadcli.commands.train.TrainOptions.adapt``)."""
 
     def __post_init__(self) -> None:
-        for name in ("rounds", "batch", "tasks", "train_iterations"):
+        for name in ("rounds", "batch", "tasks", "train_iterations", "ensemble", "population_queries"):
             if getattr(self, name) <= 0:
                 raise InvalidOptionError(
                     f"--{name.replace('_', '-')} must be positive, got {getattr(self, name)}"
                 )
+        from vadcli.queries import STRATEGIES
+        from vadcli.teachers import parse_teacher
+
+        if self.strategy not in STRATEGIES:
+            raise InvalidOptionError(
+                f"--strategy must be one of {', '.join(STRATEGIES)}, got {self.strategy!r}"
+            )
+        object.__setattr__(self, "teacher", parse_teacher(self.teacher).name)
+        object.__setattr__(self, "population", tuple(parse_teacher(t).name for t in self.population))
+
+    @property
+    def personal(self) -> bool:
+        return bool(self.population)
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -124,6 +155,20 @@ class ExperimentConfig:
             check_seed(seed)
         if not (self.methods and self.emotion_counts and self.seeds):
             raise InvalidOptionError("a sweep needs at least one method, one N and one seed")
+        needs_ours = [
+            flag
+            for flag, on in (
+                ("--ensemble", self.settings.ensemble > 1),
+                ("--personal/--population", self.settings.personal),
+            )
+            if on
+        ]
+        others = [m for m in self.methods if m != "ours"]
+        if needs_ours and others:
+            raise InvalidOptionError(
+                f"{' and '.join(needs_ours)} apply to method ours only; drop {', '.join(others)} "
+                "(--methods ours)"
+            )
 
     def runs(self) -> list[RunSpec]:
         """Every run, seed by seed (an interrupted sweep holds whole seeds), heaviest first within a seed
@@ -157,8 +202,14 @@ class RunSpec:
     def weight(self) -> float:
         """Rough cost in 'trajectory optimisations' (for the progress bar's ETA only)."""
         s = self.settings
-        networks = 1 if self.method == "ours" else self.emotions
-        return (s.rounds + 1) * self.evaluation_trajectories + s.rounds * s.batch + 8.0 * networks * s.rounds
+        networks = s.ensemble if self.method == "ours" else self.emotions
+        prior = (s.population_queries + 8.0) if s.personal else 0.0
+        return (
+            (s.rounds + 1) * self.evaluation_trajectories
+            + s.rounds * s.batch
+            + 8.0 * networks * s.rounds
+            + prior
+        )
 
     def as_job(self) -> dict[str, Any]:
         return {
@@ -222,7 +273,7 @@ def query_options(spec: RunSpec, round_index: int) -> QueryOptions:
     return QueryOptions(
         robot=s.robot,
         batch=s.batch,
-        strategy="eval",
+        strategy=s.strategy,
         seed=spec.seed,
         round=round_index,
         plan=s.plan,
@@ -239,6 +290,81 @@ def query_session(options: QueryOptions, items: Sequence[StoredTrajectory]) -> S
     robot = load_robot(options.robot)
     session = Session(robot=robot.spec.name, robot_spec=robot.spec.as_dict())
     return session.with_trajectories(items).with_history("query", options=asdict(options), seed=options.seed)
+
+
+def choose_queries(
+    labels: Sequence[Session], options: QueryOptions, model: ModelRecord
+) -> tuple[list[QueryTarget], list[Task]]:
+    """``query.choose`` with the current model (the uncertainty strategies use its ensemble)."""
+    from vadcli.commands import query
+
+    return query.choose(labels, options, model)
+
+
+def population_prior(spec: RunSpec, report: Reporter = NULL_REPORTER) -> tuple[ModelRecord, dict[str, Any]]:
+    """Personal mode's starting model: ``ours`` trained on the population teachers' pooled labels.
+
+    ``population_queries`` trajectories for uniform random targets on random tasks are planned in
+    batches of ``batch``, each batch with its own untrained network (so that their styles vary), and
+    every population teacher labels every one of them (teacher i seeded with ``child_seed(seed,
+    "population-teacher", i)``). All seeds derive from the run's seed and none from N, so runs of one
+    seed share their prior. Returns the model and a JSON-able record of how it was made.
+
+    (Planning the later batches with the model trained on the pooled labels so far, as a person's own
+    later rounds are, gave a worse prior in a one-seed trial: Quality 5.50 against 5.66 - 6.14.)
+    """
+    from vadcli.commands import label, train
+    from vadcli.commands.query import QueryOptions
+    from vadcli.model.records import untrained_model
+    from vadcli.planning import PlanRequest, plan
+    from vadcli.registry import load_robot
+    from vadcli.seeding import child_seed
+    from vadcli.teachers import teachers_from
+
+    s = spec.settings
+    robot = load_robot(s.robot)
+    seed = child_seed(spec.seed, "population")
+    pooled: list[Session] = []
+    teachers = teachers_from(s.population, spec.seed)
+    done = 0
+    batch = 0
+    while done < s.population_queries:
+        count = min(s.batch, s.population_queries - done)
+        options = QueryOptions(
+            robot=s.robot, batch=count, strategy="uniform", seed=seed, round=batch, plan=s.plan
+        )
+        network = untrained_model(robot, child_seed(seed, "population-network", batch))
+        targets, tasks = choose_queries([], options, network)
+        requests = [
+            PlanRequest(task, target, "query", batch) for task, target in zip(tasks, targets, strict=True)
+        ]
+        queries = query_session(options, plan(s.robot, requests, network, s.plan))
+        pooled.extend(label.run_simulated(queries, label.LabelOptions(), teacher=t) for t in teachers)
+        done += count
+        batch += 1
+    trained = train.run(
+        pooled,
+        train.TrainOptions(method="ours", seed=seed, iterations=s.train_iterations, ensemble=s.ensemble),
+    )
+    assert trained.model is not None
+    record = {
+        "sha256": trained.model.sha256,
+        "labels": int(trained.model.training.get("labels", 0)),
+        "teachers": [t.labeller for t in teachers],
+        "trajectories": done,
+    }
+    report.info(f"{spec.key}: population prior from {record['labels']} labels of {len(teachers)} teachers")
+    return trained.model, record
+
+
+def _training_summary(model: ModelRecord, round_index: int, where: str) -> TrainingSummary:
+    """A round's ``TrainingSummary``: the model's training record (fields the summary does not know, such
+    as an ensemble's size or the prior's hash, are left to the run's settings)."""
+    import dataclasses
+
+    known = {f.name for f in dataclasses.fields(TrainingSummary)}
+    data = {"round": round_index, "sha256": model.sha256, **dict(model.training)}
+    return TrainingSummary.from_dict(_plain({k: v for k, v in data.items() if k in known}), where)
 
 
 def _json_default(value: Any) -> Any:
@@ -271,6 +397,7 @@ def run_one(spec: RunSpec, report: Reporter = NULL_REPORTER) -> RunResult:
     )
     from vadcli.planning import PlanRequest, plan
     from vadcli.registry import load_robot
+    from vadcli.teachers import parse_teacher
 
     s = spec.settings
     if s.restarts != defaults.RESTARTS:
@@ -283,9 +410,17 @@ def run_one(spec: RunSpec, report: Reporter = NULL_REPORTER) -> RunResult:
     plans: list[PlanTiming] = []
     with single_thread_torch():
         robot = load_robot(s.robot)
-        evaluator = SimulatedEvaluator(robot)
+        teacher = parse_teacher(s.teacher, spec.seed)
+        evaluator = SimulatedEvaluator(robot, teacher=teacher)
         targets = evaluation_emotions(spec.emotions)
-        model = initial_model(robot, spec.method, spec.emotions, spec.seed)
+        prior = None
+        if s.personal:
+            tick = time.perf_counter()
+            prior, _ = population_prior(spec, report)
+            spent["training_s"] += time.perf_counter() - tick
+            model = prior
+        else:
+            model = initial_model(robot, spec.method, spec.emotions, spec.seed)
         options = EvaluationOptions(reuse=s.reuse, plan=s.plan)
         items = evaluation_items(robot.spec.name, spec.emotions, s.tasks, spec.seed, reuse=s.reuse)
         evaluation = evaluation_requests(items, spec.emotions)
@@ -298,7 +433,7 @@ def run_one(spec: RunSpec, report: Reporter = NULL_REPORTER) -> RunResult:
             tick = time.perf_counter()
             queries = None
             if options_q is not None and s.combine_batches:
-                q_targets, q_tasks = query.choose(label_sessions, options_q)
+                q_targets, q_tasks = choose_queries(label_sessions, options_q, model)
                 requests = [
                     PlanRequest(t, q, "query", phase) for t, q in zip(q_tasks, q_targets, strict=True)
                 ]
@@ -328,7 +463,7 @@ def run_one(spec: RunSpec, report: Reporter = NULL_REPORTER) -> RunResult:
             if queries is None:
                 continue
             tick = time.perf_counter()
-            label_sessions.append(label.run_simulated(queries, label.LabelOptions()))
+            label_sessions.append(label.run_simulated(queries, label.LabelOptions(), teacher=teacher))
             spent["labelling_s"] += time.perf_counter() - tick
             tick = time.perf_counter()
             trained = train.run(
@@ -338,17 +473,15 @@ def run_one(spec: RunSpec, report: Reporter = NULL_REPORTER) -> RunResult:
                     seed=spec.seed,
                     iterations=s.train_iterations,
                     evaluation_emotions=spec.emotions,
+                    ensemble=s.ensemble,
+                    adapt=s.adapt,
                 ),
+                prior=prior,
             )
             spent["training_s"] += time.perf_counter() - tick
             assert trained.model is not None
             model = trained.model
-            training.append(
-                TrainingSummary.from_dict(
-                    _plain({"round": phase + 1, "sha256": model.sha256, **dict(model.training)}),
-                    f"{spec.key}: training of round {phase + 1}",
-                )
-            )
+            training.append(_training_summary(model, phase + 1, f"{spec.key}: training of round {phase + 1}"))
             report.info(f"{spec.key}: round {phase + 1} trained on {model.training.get('labels')} labels")
     total = time.perf_counter() - started
     names = list(targets)

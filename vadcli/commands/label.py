@@ -2,7 +2,8 @@
 
 One seam for whoever answers: ``run_answers(session, answer, options)`` asks ``answer(trajectory) ->
 VAD`` for each trajectory that needs a label (the simulated human is ``run_simulated``: the robot's
-``perceive``; a script or notebook passes its own function). Labels typed elsewhere come from a CSV
+``perceive``, or a simulated teacher of ``vadcli.teachers`` with noise, a slider, lapses or another
+perception; a script or notebook passes its own function). Labels typed elsewhere come from a CSV
 (``--from-csv``: columns ``trajectory`` (uid or index) and ``valence,arousal,dominance``, or ``text``);
 the person at a terminal answers through ``vadcli.labeller``, which saves every answer at once.
 
@@ -18,8 +19,9 @@ from __future__ import annotations
 import csv
 import io
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from vadcli.console import NULL_REPORTER, Reporter, printable
 from vadcli.errors import InvalidInputError, PreconditionError
@@ -27,6 +29,9 @@ from vadcli.registry import load_robot
 from vadcli.session.model import Label, Session, now_iso
 from vadcli.session.schema import LABEL_SOURCES
 from vadcli.types import VAD, Trajectory
+
+if TYPE_CHECKING:
+    from vadcli.teachers import Teacher
 
 TextToVad = Callable[[str], tuple[VAD, str]]
 """text -> (VAD, backend description)"""
@@ -86,6 +91,7 @@ def run_answers(
     source: str = "human",
     report: Reporter = NULL_REPORTER,
     description: str = "labelling",
+    recorded_extra: dict[str, object] | None = None,
 ) -> Session:
     """Label the trajectories that need it (all of them with ``relabel``) with ``answer``'s VAD."""
     if source not in LABEL_SOURCES:
@@ -103,21 +109,43 @@ def run_answers(
             bar.advance()
     recorded: dict[str, object] = {"labeller": options.labeller}
     recorded |= {"simulated": True} if source == "simulated" else {"source": source}
+    recorded |= recorded_extra or {}
     return (
         session.renewed().with_labels(labels).with_history("label", options=recorded | {"count": len(labels)})
     )
 
 
-def run_simulated(session: Session, options: LabelOptions, *, report: Reporter = NULL_REPORTER) -> Session:
-    """The robot's simulated human labels the trajectories (its ``perceive``)."""
+def run_simulated(
+    session: Session,
+    options: LabelOptions,
+    *,
+    teacher: Teacher | None = None,
+    report: Reporter = NULL_REPORTER,
+) -> Session:
+    """A simulated teacher labels the trajectories: the robot's simulated human (its ``perceive``)
+    without ``teacher``; else ``teacher`` (``vadcli.teachers``), whose ``labeller`` name
+    (``teacher:NAME;seed=S``) each label records unless ``options`` names another, and whose full
+    description the session history records."""
     robot = load_robot(session.robot)
+    if teacher is None:
+        return run_answers(
+            session,
+            robot.perceive,
+            options,
+            source="simulated",
+            report=report,
+            description="labelling (simulated human)",
+        )
+    if options.labeller == LabelOptions().labeller:
+        options = replace(options, labeller=check_labeller(teacher.labeller, "--teacher"))
     return run_answers(
         session,
-        robot.perceive,
+        teacher.answerer(robot),
         options,
         source="simulated",
         report=report,
-        description="labelling (simulated human)",
+        description=f"labelling (teacher {teacher.name})",
+        recorded_extra={"teacher": teacher.description()},
     )
 
 

@@ -1,7 +1,9 @@
 """``vad predict``: what a trained model makes of every trajectory of a session (a pure function).
 
 For an ``ours`` model, each trajectory's predicted VAD (``vadcli.model.records.predict``), the
-evaluation emotions nearest to it and the nearest lexicon words. A SEP / SEP-ALL model has no VAD
+evaluation emotions nearest to it and the nearest lexicon words. An ensemble (``vad train --ensemble
+K``) adds the members' mean and spread (``vadcli.model.records.predict_with_spread``): ``vad`` stays
+the prediction of member 0, the network that plans. A SEP / SEP-ALL model has no VAD
 output: one cost network per evaluation emotion, whose cost is low where the trajectory shows that
 emotion; for those each trajectory gets every emotion's cost and the emotion of lowest cost.
 """
@@ -84,7 +86,7 @@ def nearest_words(points: np.ndarray, lexicon: Lexicon, count: int) -> list[list
 def run(model: ModelRecord, session: Session, options: PredictOptions) -> dict[str, Any]:
     """One row per trajectory of ``session``, in its order (JSON-able)."""
     from lexicon import EVALUATION_EMOTIONS
-    from vadcli.model.records import predict
+    from vadcli.model.records import ensemble_size, predict, predict_with_spread
 
     features = check_compatible(model, session)
     base = [
@@ -112,15 +114,24 @@ def run(model: ModelRecord, session: Session, options: PredictOptions) -> dict[s
         row["vad"] = [float(v) for v in point]
         row["nearest_emotions"] = [{"emotion": name, "distance": distances[name]} for name in ranked]
         row["nearest_words"] = near
+    members = ensemble_size(model)
+    if members > 1:
+        mean, spread = predict_with_spread(model, features)
+        for row, centre, std in zip(base, mean, spread, strict=True):
+            row["ensemble_mean"] = [float(v) for v in centre]
+            row["spread"] = [float(v) for v in std]
     return {"model": _model_fields(model), "kind": "vad", "trajectories": base}
 
 
 def _model_fields(model: ModelRecord) -> dict[str, Any]:
+    from vadcli.model.records import ensemble_size
+
     return {
         "method": model.method,
         "robot": model.robot,
         "sha256": model.sha256,
         "labels": model.training.get("labels"),
+        "ensemble": ensemble_size(model) if model.method == "ours" else None,
     }
 
 
@@ -139,6 +150,9 @@ def render(result: dict[str, Any], title: str) -> Any:
     if result["kind"] == "vad":
         for column in ("V", "A", "D"):
             table.add_column(column, justify="right")
+        spread = bool(rows) and "spread" in rows[0]
+        if spread:
+            table.add_column("spread V A D", justify="right")
         table.add_column("nearest emotions")
         table.add_column("nearest words")
         for row in rows:
@@ -149,6 +163,7 @@ def render(result: dict[str, Any], title: str) -> Any:
                 Text(printable(row["uid"])),
                 Text(printable(row["target_name"] or "-")),
                 *(f"{v:+.2f}" for v in row["vad"]),
+                *([" ".join(f"{v:.2f}" for v in row["spread"])] if spread else []),
                 Text(emotions),
                 Text(printable(words)),
             )

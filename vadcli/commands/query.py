@@ -10,7 +10,7 @@ import numpy as np
 from vadcli.console import NULL_REPORTER, Reporter
 from vadcli.errors import InvalidInputError, InvalidOptionError
 from vadcli.planning import PlanRequest, PlanSettings, plan, sample_tasks
-from vadcli.queries import STRATEGIES, QueryTarget, select_targets
+from vadcli.queries import STRATEGIES, UNCERTAINTY_STRATEGIES, QueryTarget, Uncertainty, select_targets
 from vadcli.registry import check_robot_name, load_robot
 from vadcli.seeding import child_seed, stream
 from vadcli.session.model import ModelRecord, Session
@@ -53,18 +53,31 @@ def query_round(labels: Sequence[Session], options: QueryOptions) -> int:
     return options.round if options.round is not None else max([s.rounds for s in labels], default=0)
 
 
-def choose(labels: Sequence[Session], options: QueryOptions) -> tuple[list[QueryTarget], list[Task]]:
+def choose(
+    labels: Sequence[Session],
+    options: QueryOptions,
+    model: ModelRecord | None = None,
+    *,
+    report: Reporter = NULL_REPORTER,
+) -> tuple[list[QueryTarget], list[Task]]:
     """The batch's targets (by ``options.strategy``) and tasks, one per query; nothing is optimised.
 
     ``run`` optimises exactly these, and ``vad experiment`` plans them in one batch with its evaluation.
-    Each task records its seed, ``child_seed(options.seed, "task", round, i)``.
+    Each task records its seed, ``child_seed(options.seed, "task", round, i)``. ``disagreement`` and
+    ``info-gain`` read the ``model``'s ensemble on the label files' trajectories; without one (no model,
+    a single network, or no trajectories yet) they fall back to ``active`` and report it.
     """
     robot = load_robot(options.robot)
     previous = np.array([label.vad.as_array() for s in labels for label in s.labels]).reshape(-1, 3)
     round_index = query_round(labels, options)
     seed = options.seed
     emotive = None
-    if options.strategy in ("active", "kmeans"):
+    uncertainty = ensemble_uncertainty(labels, options.strategy, model, report)
+    # A first active round is uniform (select_targets): the lexicon is read only when it is used, or to
+    # check one the user named (reading the bundled one is a sizeable part of a cold `vad query`).
+    coverage = options.strategy in ("active", *UNCERTAINTY_STRATEGIES)
+    needs_lexicon = options.strategy == "kmeans" or (coverage and len(previous) > 0)
+    if needs_lexicon or (coverage and options.lexicon is not None):
         from lexicon import emotive_points, load_lexicon
 
         emotive = emotive_points(load_lexicon(options.lexicon), options.emotive_threshold)
@@ -80,9 +93,35 @@ def choose(labels: Sequence[Session], options: QueryOptions) -> tuple[list[Query
         emotive=emotive,
         previous_labels=previous,
         evaluation=evaluation,
+        uncertainty=uncertainty,
     )
     task_seeds = [child_seed(seed, "task", round_index, i) for i in range(options.batch)]
     return targets, sample_tasks(robot, task_seeds)
+
+
+def ensemble_uncertainty(
+    labels: Sequence[Session], strategy: str, model: ModelRecord | None, report: Reporter
+) -> Uncertainty | None:
+    """The ensemble's mean and variance on every trajectory of the label files (uncertainty strategies)."""
+    if strategy not in UNCERTAINTY_STRATEGIES:
+        return None
+    from vadcli.model.records import ensemble_size, predict_with_spread
+
+    members = ensemble_size(model) if model is not None else 0
+    features = [item.features for s in labels for item in s.trajectories]
+    if members < 2 or not features:
+        why = (
+            "no model"
+            if model is None
+            else "no trajectories in the label files"
+            if members >= 2
+            else f"the model has no ensemble (K = {members}; train with --ensemble 5)"
+        )
+        report.warn(f"--strategy {strategy}: {why}, so the targets follow the coverage objective (active)")
+        return None
+    assert model is not None
+    mean, spread = predict_with_spread(model, features)
+    return Uncertainty(means=mean, variances=spread**2)
 
 
 def run(
@@ -100,7 +139,7 @@ def run(
         raise InvalidInputError(f"model is for robot {model.robot!r}, not {robot.spec.name!r}")
     round_index = query_round(labels, options)
     seed = options.seed
-    targets, tasks = choose(labels, options)
+    targets, tasks = choose(labels, options, model, report=report)
     if model is None:
         from vadcli.model.records import untrained_model
 

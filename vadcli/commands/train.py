@@ -4,6 +4,18 @@ Methods: ``ours`` (one network to VAD, MSE + L1), ``sep`` and ``sep-all`` (one c
 evaluation emotion, trained on cost labels c = mean_d (l_d - e_d)^2; SEP sees only the queries made
 for that emotion, SEP-ALL every query). Full batch Adam; an iteration cap and a convergence test, never
 a wall-clock cap, so results do not depend on the machine's load.
+
+``ensemble`` K > 1 (ours) trains K members from K seeded initialisations, member 0 on every label and
+the others on bootstrap resamples (``bootstrap``, drawn from ``stream(seed, "bootstrap", k)``); they are
+stored as networks ``vad`` (the one that plans), ``vad.1`` ... ``vad.K-1`` and give the spread of
+``vadcli.model.records.predict_with_spread``. SEP / SEP-ALL's networks and an ensemble's members train
+as one batched problem (``vadcli.model.batched``; ``batched=False`` trains them one after another).
+``ours`` with K = 1 and no prior trains exactly as it always did (the same weights, bit for bit).
+
+A ``prior`` (a model trained on other people's labels) starts every member from the prior's weights
+instead of a seeded initialisation; ``adapt`` says how: ``finetune`` trains all weights with a pull
+``prior_weight * sum (theta - theta_prior)^2`` towards the prior, ``head`` keeps the prior's trunk
+(per-waypoint and trajectory layers) and trains only the output layer.
 """
 
 from __future__ import annotations
@@ -18,12 +30,16 @@ import numpy as np
 import torch
 
 from vadcli.console import NULL_REPORTER, Reporter
-from vadcli.errors import InvalidOptionError, PreconditionError
-from vadcli.model.records import METHODS, default_architecture
-from vadcli.model.style_net import StyleNet, pad_features
+from vadcli.errors import InvalidInputError, InvalidOptionError, PreconditionError
+from vadcli.model.records import METHODS, default_architecture, ensemble_members, member_name
+from vadcli.model.style_net import Architecture, StyleNet, pad_features
 from vadcli.registry import load_robot
-from vadcli.seeding import child_seed
+from vadcli.seeding import child_seed, stream
 from vadcli.session.model import ModelRecord, Session, merge_sessions
+
+MAX_ENSEMBLE = 32
+"""The most members of an ensemble (a session file holds at most 64 networks)."""
+ADAPT_MODES = ("finetune", "head")
 
 
 @dataclass(frozen=True)
@@ -37,6 +53,18 @@ class TrainOptions:
     tolerance: float = 1e-4
     """Stop when the loss fell by less than this fraction over ``check_every`` iterations."""
     evaluation_emotions: int = 6
+    ensemble: int = 1
+    """K members (ours only); K = 1 is the single network."""
+    bootstrap: bool = True
+    """Ensembles: members 1..K-1 train on bootstrap resamples of the labels (member 0, the one that
+    plans, on all of them), which gives the spread its size; False: all on every label."""
+    batched: bool = True
+    """SEP / SEP-ALL networks and ensemble members as one batched problem (False: one at a time)."""
+    adapt: str = "finetune"
+    """With a prior: ``finetune`` (all weights, pulled towards the prior) or ``head`` (output layer only)."""
+    prior_weight: float = 0.1
+    """With a prior and ``adapt="finetune"``: weight of sum (theta - theta_prior)^2. 0.1 and finetune
+    gave the lowest held-out error of the settings tried with 10 personal labels (docs/results.md)."""
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -47,6 +75,14 @@ class TrainOptions:
             raise InvalidOptionError(f"--learning-rate must be positive, got {self.learning_rate}")
         if self.l1 < 0:
             raise InvalidOptionError(f"--l1 must be non-negative, got {self.l1}")
+        if not 1 <= self.ensemble <= MAX_ENSEMBLE:
+            raise InvalidOptionError(f"--ensemble must be between 1 and {MAX_ENSEMBLE}, got {self.ensemble}")
+        if self.ensemble > 1 and self.method != "ours":
+            raise InvalidOptionError(f"--ensemble applies to method ours, not {self.method}")
+        if self.adapt not in ADAPT_MODES:
+            raise InvalidOptionError(f"--adapt must be one of {', '.join(ADAPT_MODES)}, got {self.adapt!r}")
+        if not (self.prior_weight >= 0 and math.isfinite(self.prior_weight)):
+            raise InvalidOptionError(f"--prior-weight must be non-negative, got {self.prior_weight}")
 
 
 @dataclass(frozen=True)
@@ -94,7 +130,18 @@ def fit_network(
     return FitResult(net.weights(), iteration, loss_value, data_value, time.perf_counter() - start)
 
 
-def run(sessions: Sequence[Session], options: TrainOptions, *, report: Reporter = NULL_REPORTER) -> Session:
+Job = tuple[str, list[int], np.ndarray]
+"""A network to train: its name, the indices of the labelled pairs it trains on (an index drawn twice
+by a bootstrap resample appears twice), and its targets, one per index."""
+
+
+def run(
+    sessions: Sequence[Session],
+    options: TrainOptions,
+    *,
+    report: Reporter = NULL_REPORTER,
+    prior: ModelRecord | None = None,
+) -> Session:
     merged = merge_sessions(sessions)
     pairs = merged.labelled()
     if not pairs:
@@ -102,13 +149,21 @@ def run(sessions: Sequence[Session], options: TrainOptions, *, report: Reporter 
     robot = load_robot(merged.robot)
     features = [item.features for item, _ in pairs]
     labels = np.array([label.vad.as_array() for _, label in pairs])
-    networks: dict[str, dict[str, np.ndarray]] = {}
     summary: dict[str, object] = {"labels": len(pairs), "method": options.method}
     kind = "vad" if options.method == "ours" else "cost"
     architecture = default_architecture(robot, kind)
-    jobs: list[tuple[str, list[np.ndarray], np.ndarray]] = []
+    if prior is not None:
+        check_prior(prior, options, merged.robot, architecture)
+    jobs: list[Job] = []
     if options.method == "ours":
-        jobs.append(("vad", features, labels))
+        everything = list(range(len(pairs)))
+        jobs.append((member_name(0), everything, labels))
+        for k in range(1, options.ensemble):
+            chosen = everything
+            if options.bootstrap:
+                draws = stream(options.seed, "bootstrap", k).integers(0, len(pairs), size=len(pairs))
+                chosen = sorted(int(i) for i in draws)
+            jobs.append((member_name(k), chosen, labels[chosen]))
     else:
         from lexicon import evaluation_emotions
 
@@ -122,7 +177,108 @@ def run(sessions: Sequence[Session], options: TrainOptions, *, report: Reporter 
             if not chosen:
                 report.warn(f"{options.method}: no query was made for {name}; its network stays untrained")
             costs = ((labels[chosen] - e) ** 2).mean(-1) if chosen else np.zeros(0)
-            jobs.append((name, [features[i] for i in chosen], costs))
+            jobs.append((name, chosen, costs))
+    initial = initial_weights(architecture, jobs, options, prior)
+    single = options.method == "ours" and options.ensemble == 1 and prior is None
+    if prior is None and (single or not options.batched):  # adapting a prior needs fit_stacked's pull
+        networks, per_network = _train_one_by_one(architecture, jobs, initial, features, options, report)
+    else:
+        networks, per_network = _train_batched(architecture, jobs, initial, features, options, report, prior)
+    uids = sorted({item.uid for item, _ in pairs})
+    summary.update(
+        {
+            "networks": per_network,
+            "trained_on_sha256": hashlib.sha256(",".join(uids).encode()).hexdigest(),
+            "trajectories": len(uids),
+            "options": asdict(options),
+        }
+    )
+    if options.ensemble > 1:
+        summary["ensemble"] = options.ensemble
+    if prior is not None:
+        summary["prior"] = {
+            "sha256": prior.sha256,
+            "labels": prior.training.get("labels"),
+            "adapt": options.adapt,
+            "prior_weight": options.prior_weight if options.adapt == "finetune" else 0.0,
+        }
+    model = ModelRecord(
+        method=options.method,
+        robot=merged.robot,
+        architecture=architecture.as_dict(),
+        networks=networks,
+        training=summary,
+    )
+    session = Session(robot=merged.robot, robot_spec=merged.robot_spec)
+    return session.with_model(model).with_history("train", options=asdict(options), seed=options.seed)
+
+
+def population_prior(
+    files: Sequence[tuple[str, Session]], options: TrainOptions, *, report: Reporter = NULL_REPORTER
+) -> ModelRecord:
+    """The prior ``--prior`` names: the model of one model file, or a model trained (with ``options``,
+    no prior) on the pooled labels of label files."""
+    with_model = [(path, s) for path, s in files if s.model is not None]
+    if with_model:
+        if len(files) != 1:
+            raise InvalidInputError(
+                f"--prior takes one model file or any number of label files; {with_model[0][0]} holds "
+                f"a model and {len(files) - 1} more file(s) were given"
+            )
+        model = with_model[0][1].model
+        assert model is not None
+        return model
+    for path, s in files:
+        if not s.labels:
+            raise PreconditionError(f"{path}: --prior file holds neither a model nor labels")
+    report.info(f"training the population prior on the labels of {len(files)} file(s)")
+    session = run([s for _, s in files], options, report=report)
+    assert session.model is not None
+    return session.model
+
+
+def check_prior(prior: ModelRecord, options: TrainOptions, robot: str, architecture: Architecture) -> None:
+    """A prior must be an ours model of the same robot and network sizes."""
+    if prior.method != "ours" or options.method != "ours":
+        raise InvalidInputError(
+            f"a prior adapts ours models: the prior is a {prior.method} model, --method is {options.method}"
+        )
+    if prior.robot != robot:
+        raise InvalidInputError(
+            f"the prior is a model for robot {prior.robot!r}, the labels are for {robot!r}"
+        )
+    theirs = Architecture.from_dict(dict(prior.architecture))
+    if theirs != architecture:
+        raise InvalidInputError(
+            f"the prior's network {theirs.as_dict()} differs from this robot's {architecture.as_dict()}"
+        )
+
+
+def initial_weights(
+    architecture: Architecture, jobs: Sequence[Job], options: TrainOptions, prior: ModelRecord | None
+) -> list[dict[str, np.ndarray]]:
+    """Each job's starting weights: a seeded initialisation (``child_seed(seed, "network-init", i)``),
+    or with a prior its member i mod K_prior."""
+    if prior is not None:
+        members = ensemble_members(prior)
+        return [{k: v.copy() for k, v in members[i % len(members)].items()} for i in range(len(jobs))]
+    out = []
+    for index in range(len(jobs)):
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(child_seed(options.seed, "network-init", index))
+            out.append(StyleNet(architecture).weights())
+    return out
+
+
+def _train_one_by_one(
+    architecture: Architecture,
+    jobs: Sequence[Job],
+    initial: Sequence[dict[str, np.ndarray]],
+    features: list[np.ndarray],
+    options: TrainOptions,
+    report: Reporter,
+) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, dict[str, float | int]]]:
+    networks: dict[str, dict[str, np.ndarray]] = {}
     per_network: dict[str, dict[str, float | int]] = {}
     # The bar counts iterations run against the cap; when a network converges before the cap (or has
     # no data), the iterations it will not run leave the total, so the bar ends full and the ETA is an
@@ -130,19 +286,18 @@ def run(sessions: Sequence[Session], options: TrainOptions, *, report: Reporter 
     cap = options.iterations
     total_iterations = cap * len(jobs)
     done = 0
-    description = f"training ({options.method}, {len(pairs)} labels; at most {cap} iterations per network)"
+    description = f"training ({options.method}, {len(features)} labels; at most {cap} iterations per network)"
     with report.progress(description, total=total_iterations) as bar:
-        for index, (name, data_features, data_targets) in enumerate(jobs):
-            with torch.random.fork_rng(devices=[]):
-                torch.manual_seed(child_seed(options.seed, "network-init", index))
-                net = StyleNet(architecture)
-            if len(data_features) == 0:
+        for (name, chosen, data_targets), weights in zip(jobs, initial, strict=True):
+            with torch.random.fork_rng(devices=[]):  # building a net draws an init: keep the global stream
+                net = StyleNet.from_weights(architecture, weights)
+            if len(chosen) == 0:
                 networks[name] = net.weights()
                 per_network[name] = {"labels": 0, "iterations": 0}
                 total_iterations -= cap
                 bar.update(done if total_iterations else 1, total=max(total_iterations, 1))
                 continue
-            result = fit_network(net, data_features, data_targets, options, progress=bar)
+            result = fit_network(net, [features[i] for i in chosen], data_targets, options, progress=bar)
             done += result.iterations
             if result.iterations < cap:
                 total_iterations -= cap - result.iterations
@@ -157,27 +312,92 @@ def run(sessions: Sequence[Session], options: TrainOptions, *, report: Reporter 
                 )
             networks[name] = result.weights
             per_network[name] = {
-                "labels": len(data_features),
+                "labels": len(chosen),
                 "iterations": result.iterations,
                 "final_loss": result.final_loss,
                 "data_loss": result.data_loss,
                 "seconds": result.seconds,
             }
-    uids = sorted({item.uid for item, _ in pairs})
-    summary.update(
-        {
-            "networks": per_network,
-            "trained_on_sha256": hashlib.sha256(",".join(uids).encode()).hexdigest(),
-            "trajectories": len(uids),
-            "options": asdict(options),
+    return networks, per_network
+
+
+def _train_batched(
+    architecture: Architecture,
+    jobs: Sequence[Job],
+    initial: Sequence[dict[str, np.ndarray]],
+    features: list[np.ndarray],
+    options: TrainOptions,
+    report: Reporter,
+    prior: ModelRecord | None,
+) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, dict[str, float | int]]]:
+    from vadcli.model.batched import TRUNK, FitSettings, fit_stacked
+
+    networks: dict[str, dict[str, np.ndarray]] = {}
+    per_network: dict[str, dict[str, float | int]] = {}
+    trained = [index for index, (_, chosen, _) in enumerate(jobs) if chosen]
+    for index, (name, chosen, _) in enumerate(jobs):
+        if not chosen:
+            networks[name] = dict(initial[index])
+            per_network[name] = {"labels": 0, "iterations": 0}
+    if not trained:
+        return networks, per_network
+    count = len(features)
+    shape = (len(trained), count, 3) if architecture.kind == "vad" else (len(trained), count)
+    targets = np.zeros(shape)
+    weights = np.zeros((len(trained), count))
+    for row, index in enumerate(trained):
+        _, chosen, data_targets = jobs[index]
+        targets[row, chosen] = data_targets
+        np.add.at(weights[row], chosen, 1.0)  # a bootstrap sample counts a label as often as drawn
+    trainable = None
+    anchor = 0.0
+    if prior is not None:
+        if options.adapt == "head":
+            trainable = tuple(n for n in architecture.parameter_shapes() if n not in TRUNK)
+        else:
+            anchor = options.prior_weight
+    settings = FitSettings(
+        iterations=options.iterations,
+        learning_rate=options.learning_rate,
+        l1=options.l1,
+        check_every=options.check_every,
+        tolerance=options.tolerance,
+        anchor=anchor,
+        trainable=trainable,
+    )
+    cap = options.iterations
+    description = (
+        f"training ({options.method}, {count} labels; {len(trained)} networks batched, "
+        f"at most {cap} iterations)"
+    )
+    with report.progress(description, total=cap) as bar:
+        fits, seconds = fit_stacked(
+            architecture,
+            [initial[i] for i in trained],
+            features,
+            targets,
+            weights,
+            settings,
+            anchor=[initial[i] for i in trained] if anchor > 0 else None,
+            progress=bar,
+        )
+        bar.update(cap, total=cap)
+    for index, fit in zip(trained, fits, strict=True):
+        name, chosen, _ = jobs[index]
+        if fit.converged:
+            report.info(
+                f"{name} network: converged at iteration {fit.iterations} (cap {cap}), "
+                f"loss {fit.final_loss:.4g}"
+            )
+        else:
+            report.info(f"{name} network: stopped at the cap of {cap} iterations, loss {fit.final_loss:.4g}")
+        networks[name] = fit.weights
+        per_network[name] = {
+            "labels": len(chosen),
+            "iterations": fit.iterations,
+            "final_loss": fit.final_loss,
+            "data_loss": fit.data_loss,
+            "seconds": seconds / len(trained),
         }
-    )
-    model = ModelRecord(
-        method=options.method,
-        robot=merged.robot,
-        architecture=architecture.as_dict(),
-        networks=networks,
-        training=summary,
-    )
-    session = Session(robot=merged.robot, robot_spec=merged.robot_spec)
-    return session.with_model(model).with_history("train", options=asdict(options), seed=options.seed)
+    ordered = {name: networks[name] for name, _, _ in jobs}
+    return ordered, {name: per_network[name] for name, _, _ in jobs}

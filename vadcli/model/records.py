@@ -13,6 +13,29 @@ from vadcli.session.model import ModelRecord
 from vadcli.types import VAD
 
 METHODS = ("ours", "sep", "sep-all")
+ENSEMBLE_PREFIX = "vad"
+"""An ours model's networks: ``vad`` (member 0, the one that plans), then ``vad.1``, ``vad.2``, ..."""
+
+
+def member_name(index: int) -> str:
+    return ENSEMBLE_PREFIX if index == 0 else f"{ENSEMBLE_PREFIX}.{index}"
+
+
+def ensemble_members(model: ModelRecord) -> list[dict[str, np.ndarray]]:
+    """An ours model's networks in member order (one for a model without an ensemble)."""
+    if model.method != "ours":
+        raise PreconditionError(f"a {model.method} model has no VAD ensemble")
+    if ENSEMBLE_PREFIX not in model.networks:
+        raise PreconditionError("the model has no 'vad' network")
+    members = [dict(model.networks[ENSEMBLE_PREFIX])]
+    while member_name(len(members)) in model.networks:
+        members.append(dict(model.networks[member_name(len(members))]))
+    return members
+
+
+def ensemble_size(model: ModelRecord) -> int:
+    """K, the members of an ours model (1 without an ensemble; 0 for SEP / SEP-ALL)."""
+    return len(ensemble_members(model)) if model.method == "ours" else 0
 
 
 def default_architecture(robot: Robot, kind: str = "vad") -> Architecture:
@@ -69,3 +92,26 @@ def predict(model: ModelRecord, features: list[np.ndarray]) -> np.ndarray:
     batch, mask = pad_features(features)
     with torch.no_grad():
         return net(batch, mask).numpy()
+
+
+def member_predictions(model: ModelRecord, features: list[np.ndarray]) -> np.ndarray:
+    """Every ensemble member's VAD (K, B, 3) for trajectories' features (ours only)."""
+    from vadcli.model.batched import stack, stacked_forward
+    from vadcli.model.style_net import pad_features
+
+    architecture = Architecture.from_dict(dict(model.architecture))
+    for index, weights in enumerate(ensemble_members(model)):
+        StyleNet.check_weights(architecture, weights, member_name(index))
+    parameters = stack(architecture, ensemble_members(model))
+    batch, mask = pad_features(features)
+    with torch.no_grad():
+        return stacked_forward(parameters, batch, mask).numpy()
+
+
+def predict_with_spread(model: ModelRecord, features: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """The ensemble's mean VAD (B, 3) and its spread, the members' standard deviation (B, 3) with
+    K - 1 in the denominator; zeros for a single network (K = 1: no spread to report)."""
+    members = member_predictions(model, features)
+    if len(members) == 1:
+        return members[0], np.zeros_like(members[0])
+    return members.mean(0), members.std(0, ddof=1)

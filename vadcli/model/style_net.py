@@ -110,18 +110,26 @@ class StyleNet(nn.Module):
     def weights(self) -> dict[str, np.ndarray]:
         return {name: tensor.detach().cpu().numpy().copy() for name, tensor in self.state_dict().items()}
 
-    @classmethod
-    def from_weights(cls, architecture: Architecture, weights: dict[str, np.ndarray]) -> StyleNet:
+    @staticmethod
+    def check_weights(architecture: Architecture, weights: dict[str, np.ndarray], network: str = "") -> None:
+        """The weights' names and shapes are the architecture's, every value finite."""
+        where = f"network {network!r}: " if network else ""
         expected = architecture.parameter_shapes()
         if set(weights) != set(expected):
             raise SessionFileError(
-                f"network weights {sorted(weights)} do not match the architecture's {sorted(expected)}"
+                f"{where}network weights {sorted(weights)} do not match the architecture's {sorted(expected)}"
             )
         for name, shape in expected.items():
             if tuple(weights[name].shape) != shape:
-                raise SessionFileError(f"weight {name} has shape {weights[name].shape}, expected {shape}")
+                raise SessionFileError(
+                    f"{where}weight {name} has shape {weights[name].shape}, expected {shape}"
+                )
             if not np.all(np.isfinite(weights[name])):
-                raise SessionFileError(f"weight {name} contains NaN or infinite values")
+                raise SessionFileError(f"{where}weight {name} contains NaN or infinite values")
+
+    @classmethod
+    def from_weights(cls, architecture: Architecture, weights: dict[str, np.ndarray]) -> StyleNet:
+        cls.check_weights(architecture, weights)
         net = cls(architecture)
         net.load_state_dict({k: torch.as_tensor(np.asarray(v, dtype=np.float64)) for k, v in weights.items()})
         return net

@@ -208,7 +208,8 @@ LAYOUT: list[tuple[str, str, str, str]] = [
     (
         f"/{MODEL}/{MODEL_NETWORKS}/<name>/<parameter>",
         "dataset float64",
-        "network weights; <name> is 'vad' (ours) or an evaluation emotion (SEP); parameters "
+        "network weights; <name> is 'vad' (ours; an ensemble adds members 'vad.1' ... 'vad.K-1') "
+        "or an evaluation emotion (SEP); parameters "
         "waypoint.weight, waypoint.bias, hidden.weight, hidden.bias, head.weight, head.bias",
         "no pickles",
     ),
@@ -273,7 +274,8 @@ RESULTS_LAYOUT: list[tuple[str, str, str, str]] = [
         f"{ATTR_FORMAT_MINOR} (int), {ATTR_TOOL_VERSION}, {ATTR_CREATED_AT}, {ATTR_UPDATED_AT} "
         f"(ISO 8601 UTC), {ATTR_SETTINGS} (JSON: the RunSettings every run shares: rounds, batch, tasks, "
         "reuse, plan {alpha, base_iterations, style_iterations}, restarts, train_iterations, robot, "
-        f"combine_batches), {ATTR_SWEEPS} (JSON list: one object per `vad experiment` call: started_at, "
+        "combine_batches, teacher, strategy, ensemble, population, population_queries, adapt; missing ones "
+        f"take their defaults), {ATTR_SWEEPS} (JSON list: one object per `vad experiment` call: started_at, "
         "executor, workers, methods, emotions, seeds, status, wall_time_s, runs_done, host load)",
         "one file holds runs of one RunSettings",
     ),
