@@ -72,13 +72,17 @@ def test_both_tokenizers_give_the_same_word_pieces(
             assert max(len(row) for row in ids) <= max_tokens
 
 
-@pytest.mark.parametrize("texts", ["edge", "emobank-test"])
+@pytest.mark.parametrize(
+    "texts", ["edge", "emobank-sample", pytest.param("emobank-test", marks=pytest.mark.slow)]
+)
 def test_numpy_predicts_what_transformers_predicts(
     models: tuple[SentenceModel, SentenceModel], texts: str
 ) -> None:
     plain, reference = models
     given = EDGE_CASES if texts == "edge" else _emobank_test()
-    # padded batches (all of EmoBank test), and single texts (no mask; the first 100, for time)
+    if texts == "emobank-sample":
+        given = given[::8]  # every eighth of EmoBank test (125 texts); all 1,000 run in CI
+    # padded batches (all of ``given``), and single texts (no mask; the first 100, for time)
     for batch_size, subset in ((32, given), (1, given[:100])):
         ours = plain.predict_z(subset, batch_size=batch_size)
         theirs = reference.predict_z(subset, batch_size=batch_size)
