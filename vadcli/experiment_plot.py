@@ -61,31 +61,11 @@ def draw_figure(
                 if not curve:
                     continue
                 curve.sort(key=lambda row: row["queries"])
-                x = [row["queries"] for row in curve]
-                mean = [row["mean"] for row in curve]
-                se = [row["se"] or 0.0 for row in curve]
                 seeds_seen.update(row["seeds"] for row in curve)
                 colour = METHOD_COLOURS[method]
-                ax.plot(x, mean, marker="o", markersize=3.5, color=colour, label=METHOD_LABELS[method])
-                ax.fill_between(
-                    x,
-                    [m - s for m, s in zip(mean, se, strict=True)],
-                    [m + s for m, s in zip(mean, se, strict=True)],
-                    color=colour,
-                    alpha=0.18,
-                    linewidth=0,
-                )
+                _plot_curve(ax, curve, colour=colour, label=METHOD_LABELS[method], band_alpha=0.18)
                 chance = curve[0]["chance"]
-            if chance is not None:
-                ax.axhline(chance, color="0.35", linestyle=":", linewidth=1.2, label="chance")
-            ax.set_ylim(*METRIC_LIMITS[metric])
-            ax.grid(True, alpha=0.25)
-            if r == 0:
-                ax.set_title(f"N = {count}")
-            if c == 0:
-                ax.set_ylabel(METRIC_LABELS[metric])
-            if r == len(metrics) - 1:
-                ax.set_xlabel("number of queries")
+            _dress_panel(ax, metric, count, chance, r, c, len(metrics), "number of queries")
     handles, labels = axes[0][0].get_legend_handles_labels()
     if handles:
         figure.legend(handles, labels, loc="outside lower center", ncols=len(handles), frameon=False)
@@ -97,6 +77,51 @@ def draw_figure(
     if described:
         default = f"{described}{separator}mean ± standard error over {seeds} seeds"
     figure.suptitle(title or default, fontsize=10 if len(counts) == 1 else None)
+    return _save(figure, path, dpi)
+
+
+def _plot_curve(
+    ax: Any,
+    curve: Sequence[Mapping[str, Any]],
+    *,
+    colour: str,
+    label: str,
+    band_alpha: float,
+    style: str | None = None,
+) -> None:
+    """One line (mean over seeds against queries, sorted rows of ``aggregate``) and its ± SE band."""
+    x = [row["queries"] for row in curve]
+    mean = [row["mean"] for row in curve]
+    se = [row["se"] or 0.0 for row in curve]
+    line_format = () if style is None else (style,)
+    ax.plot(x, mean, *line_format, marker="o", markersize=3.5, color=colour, label=label)
+    ax.fill_between(
+        x,
+        [m - s for m, s in zip(mean, se, strict=True)],
+        [m + s for m, s in zip(mean, se, strict=True)],
+        color=colour,
+        alpha=band_alpha,
+        linewidth=0,
+    )
+
+
+def _dress_panel(
+    ax: Any, metric: str, count: int, chance: float | None, row: int, column: int, rows: int, xlabel: str
+) -> None:
+    """A panel's chance line, limits, grid, and the titles and labels of the grid's edges."""
+    if chance is not None:
+        ax.axhline(chance, color="0.35", linestyle=":", linewidth=1.2, label="chance")
+    ax.set_ylim(*METRIC_LIMITS[metric])
+    ax.grid(True, alpha=0.25)
+    if row == 0:
+        ax.set_title(f"N = {count}")
+    if column == 0:
+        ax.set_ylabel(METRIC_LABELS[metric])
+    if row == rows - 1:
+        ax.set_xlabel(xlabel)
+
+
+def _save(figure: Any, path: str | Path, dpi: int) -> Path:
     target = Path(path)
     with replacing(target) as temporary:  # the format comes from the target's suffix, not the temp file's
         figure.savefig(temporary, dpi=dpi, format=target.suffix[1:].lower() or "png")
@@ -215,39 +240,12 @@ def draw_comparison(
                 )
                 if not curve:
                     continue
-                x = [row["queries"] for row in curve]
-                mean = [row["mean"] for row in curve]
-                se = [row["se"] or 0.0 for row in curve]
                 seeds_seen.update(row["seeds"] for row in curve)
                 colour = COMPARISON_COLOURS[index % len(COMPARISON_COLOURS)]
-                ax.plot(
-                    x,
-                    mean,
-                    METHOD_STYLES.get(method, "-"),
-                    marker="o",
-                    markersize=3.5,
-                    color=colour,
-                    label=name,
-                )
-                ax.fill_between(
-                    x,
-                    [m - s for m, s in zip(mean, se, strict=True)],
-                    [m + s for m, s in zip(mean, se, strict=True)],
-                    color=colour,
-                    alpha=0.15,
-                    linewidth=0,
-                )
+                style = METHOD_STYLES.get(method, "-")
+                _plot_curve(ax, curve, colour=colour, label=name, band_alpha=0.15, style=style)
                 chance = curve[0]["chance"]
-            if chance is not None:
-                ax.axhline(chance, color="0.35", linestyle=":", linewidth=1.2, label="chance")
-            ax.set_ylim(*METRIC_LIMITS[metric])
-            ax.grid(True, alpha=0.25)
-            if r == 0:
-                ax.set_title(f"N = {count}")
-            if c == 0:
-                ax.set_ylabel(METRIC_LABELS[metric])
-            if r == len(metrics) - 1:
-                ax.set_xlabel("number of labels")
+            _dress_panel(ax, metric, count, chance, r, c, len(metrics), "number of labels")
     handles, names = axes[0][0].get_legend_handles_labels()
     for row_axes in axes:
         for ax in row_axes:
@@ -264,9 +262,7 @@ def draw_comparison(
     teachers = {str(c.settings.get("teacher", "paper")) for _, c in files}
     shared = f"{setting_label('teacher', teachers.pop())}\n" if len(teachers) == 1 else ""
     figure.suptitle(title or f"{shared}mean ± standard error over {seeds} seeds", fontsize=10)
-    target = Path(path)
-    with replacing(target) as temporary:
-        figure.savefig(temporary, dpi=dpi, format=target.suffix[1:].lower() or "png")
+    _save(figure, path, dpi)
     lines = []
     for name, _, _, final in groups:
         for row in final:
