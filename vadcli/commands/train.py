@@ -302,23 +302,45 @@ def _train_one_by_one(
             if result.iterations < cap:
                 total_iterations -= cap - result.iterations
                 bar.update(done, total=max(total_iterations, 1))
-                report.info(
-                    f"{name} network: converged at iteration {result.iterations} (cap {cap}), "
-                    f"loss {result.final_loss:.4g}"
-                )
-            else:
-                report.info(
-                    f"{name} network: stopped at the cap of {cap} iterations, loss {result.final_loss:.4g}"
-                )
             networks[name] = result.weights
-            per_network[name] = {
-                "labels": len(chosen),
-                "iterations": result.iterations,
-                "final_loss": result.final_loss,
-                "data_loss": result.data_loss,
-                "seconds": result.seconds,
-            }
+            per_network[name] = _network_summary(
+                report,
+                name,
+                labels=len(chosen),
+                iterations=result.iterations,
+                cap=cap,
+                converged=result.iterations < cap,
+                final_loss=result.final_loss,
+                data_loss=result.data_loss,
+                seconds=result.seconds,
+            )
     return networks, per_network
+
+
+def _network_summary(
+    report: Reporter,
+    name: str,
+    *,
+    labels: int,
+    iterations: int,
+    cap: int,
+    converged: bool,
+    final_loss: float,
+    data_loss: float,
+    seconds: float,
+) -> dict[str, float | int]:
+    """Say how one network's training ended, and its entry in the model's training record."""
+    if converged:
+        report.info(f"{name} network: converged at iteration {iterations} (cap {cap}), loss {final_loss:.4g}")
+    else:
+        report.info(f"{name} network: stopped at the cap of {cap} iterations, loss {final_loss:.4g}")
+    return {
+        "labels": labels,
+        "iterations": iterations,
+        "final_loss": final_loss,
+        "data_loss": data_loss,
+        "seconds": seconds,
+    }
 
 
 def _train_batched(
@@ -384,20 +406,17 @@ def _train_batched(
         bar.update(cap, total=cap)
     for index, fit in zip(trained, fits, strict=True):
         name, chosen, _ = jobs[index]
-        if fit.converged:
-            report.info(
-                f"{name} network: converged at iteration {fit.iterations} (cap {cap}), "
-                f"loss {fit.final_loss:.4g}"
-            )
-        else:
-            report.info(f"{name} network: stopped at the cap of {cap} iterations, loss {fit.final_loss:.4g}")
         networks[name] = fit.weights
-        per_network[name] = {
-            "labels": len(chosen),
-            "iterations": fit.iterations,
-            "final_loss": fit.final_loss,
-            "data_loss": fit.data_loss,
-            "seconds": seconds / len(trained),
-        }
+        per_network[name] = _network_summary(
+            report,
+            name,
+            labels=len(chosen),
+            iterations=fit.iterations,
+            cap=cap,
+            converged=fit.converged,
+            final_loss=fit.final_loss,
+            data_loss=fit.data_loss,
+            seconds=seconds / len(trained),
+        )
     ordered = {name: networks[name] for name, _, _ in jobs}
     return ordered, {name: per_network[name] for name, _, _ in jobs}
