@@ -56,7 +56,9 @@ def test_round_trip_keeps_everything(tmp_path: Path) -> None:
     values=st.lists(
         st.tuples(*(st.floats(-1, 1, allow_nan=False) for _ in range(3))), min_size=1, max_size=3
     ),
-    text=st.text(alphabet=st.characters(blacklist_characters="\x00"), max_size=40),
+    text=st.text(
+        alphabet=st.characters(blacklist_characters="\x00", blacklist_categories=("Cs",)), max_size=40
+    ),
 )
 def test_labels_round_trip_for_any_valid_values(tmp_path: Path, values: list, text: str) -> None:
     session = small_session(3, labelled=False)
@@ -69,6 +71,12 @@ def test_labels_round_trip_for_any_valid_values(tmp_path: Path, values: list, te
     write_session(session, path)
     back = read_session(path)
     assert [(x.vad, x.text, x.labeller) for x in back.labels] == [(x.vad, x.text, x.labeller) for x in labels]
+
+
+@pytest.mark.parametrize("field", ["text", "labeller"])
+def test_a_label_with_a_lone_surrogate_is_refused(field: str) -> None:
+    with pytest.raises(InvalidInputError, match=f"label {field} is not valid Unicode"):
+        Label(trajectory="t", vad=VAD(0.0, 0.0, 0.0), **{field: "calm \ud800"})
 
 
 def test_not_hdf5(tmp_path: Path) -> None:

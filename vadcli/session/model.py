@@ -81,8 +81,13 @@ class Label:
 
     def __post_init__(self) -> None:
         for name in ("trajectory", "source", "labeller", "time", "text", "text_backend"):
-            if "\x00" in getattr(self, name):
+            value = getattr(self, name)
+            if "\x00" in value:
                 raise InvalidInputError(f"label {name} contains a NUL character")
+            try:
+                value.encode("utf-8")
+            except UnicodeEncodeError:  # a lone surrogate: no UTF-8 file can hold it
+                raise InvalidInputError(f"label {name} is not valid Unicode (a lone surrogate)") from None
 
 
 @dataclass(frozen=True)
