@@ -23,7 +23,7 @@ from vadcli.registry import RobotEntry, entry_for
 
 if TYPE_CHECKING:
     from robots.base import Robot
-    from vadcli.model.style_net import StyleTerm
+    from vadcli.model.network import StyleTerm
     from vadcli.session.model import ModelRecord, StoredTrajectory
     from vadcli.types import Task, Trajectory
 

@@ -21,7 +21,7 @@ import casadi as ca
 import numpy as np
 
 from vadcli.errors import InvalidInputError
-from vadcli.model.style_net import Architecture
+from vadcli.model.network import Architecture
 
 Symbolic = Any
 """A CasADi SX or MX expression."""

@@ -14,58 +14,20 @@ take no part in either pooling.
 
 from __future__ import annotations
 
-import hashlib
-from dataclasses import dataclass
-from typing import Literal
-
 import numpy as np
 import torch
 from torch import nn
 
-from vadcli.errors import SessionFileError
+from vadcli.model.network import (
+    Architecture,
+    NetworkKind,
+    StyleTerm,
+    check_weights,
+    pad_arrays,
+    weights_hash,
+)
 
-NetworkKind = Literal["vad", "cost"]
-
-
-@dataclass(frozen=True)
-class Architecture:
-    feature_dim: int
-    waypoint_hidden: int
-    trajectory_hidden: int
-    kind: NetworkKind = "vad"
-
-    def as_dict(self) -> dict[str, object]:
-        return {
-            "feature_dim": self.feature_dim,
-            "waypoint_hidden": self.waypoint_hidden,
-            "trajectory_hidden": self.trajectory_hidden,
-            "kind": self.kind,
-        }
-
-    @classmethod
-    def from_dict(cls, data: dict[str, object]) -> Architecture:
-        kind = str(data.get("kind", "vad"))
-        if kind not in ("vad", "cost"):
-            raise SessionFileError(f"unknown network kind {kind!r}")
-        return cls(
-            feature_dim=int(data["feature_dim"]),  # type: ignore[call-overload]
-            waypoint_hidden=int(data["waypoint_hidden"]),  # type: ignore[call-overload]
-            trajectory_hidden=int(data["trajectory_hidden"]),  # type: ignore[call-overload]
-            kind=kind,  # type: ignore[arg-type]
-        )
-
-    def parameter_shapes(self) -> dict[str, tuple[int, ...]]:
-        h1, h2 = self.waypoint_hidden, self.trajectory_hidden
-        shapes: dict[str, tuple[int, ...]] = {
-            "waypoint.weight": (h1, self.feature_dim),
-            "waypoint.bias": (h1,),
-            "hidden.weight": (h2, 2 * h1),
-            "hidden.bias": (h2,),
-        }
-        if self.kind == "vad":
-            shapes["head.weight"] = (3, h2)
-            shapes["head.bias"] = (3,)
-        return shapes
+__all__ = ["Architecture", "NetworkKind", "StyleNet", "StyleTerm", "pad_features", "weights_hash"]
 
 
 class StyleNet(nn.Module):
@@ -113,19 +75,7 @@ class StyleNet(nn.Module):
     @staticmethod
     def check_weights(architecture: Architecture, weights: dict[str, np.ndarray], network: str = "") -> None:
         """The weights' names and shapes are the architecture's, every value finite."""
-        where = f"network {network!r}: " if network else ""
-        expected = architecture.parameter_shapes()
-        if set(weights) != set(expected):
-            raise SessionFileError(
-                f"{where}network weights {sorted(weights)} do not match the architecture's {sorted(expected)}"
-            )
-        for name, shape in expected.items():
-            if tuple(weights[name].shape) != shape:
-                raise SessionFileError(
-                    f"{where}weight {name} has shape {weights[name].shape}, expected {shape}"
-                )
-            if not np.all(np.isfinite(weights[name])):
-                raise SessionFileError(f"{where}weight {name} contains NaN or infinite values")
+        check_weights(architecture, weights, network)
 
     @classmethod
     def from_weights(cls, architecture: Architecture, weights: dict[str, np.ndarray]) -> StyleNet:
@@ -135,39 +85,7 @@ class StyleNet(nn.Module):
         return net
 
 
-def weights_hash(weights: dict[str, np.ndarray]) -> str:
-    """SHA-256 over the parameter names, shapes and float64 bytes, in name order."""
-    digest = hashlib.sha256()
-    for name in sorted(weights):
-        array = np.ascontiguousarray(weights[name], dtype=np.float64)
-        digest.update(name.encode())
-        digest.update(str(array.shape).encode())
-        digest.update(array.tobytes())
-    return digest.hexdigest()
-
-
 def pad_features(features: list[np.ndarray]) -> tuple[torch.Tensor, torch.Tensor]:
     """Stack variable-length (T_i, F) arrays into (B, T_max, F) and a (B, T_max) mask."""
-    longest = max(f.shape[0] for f in features)
-    dim = features[0].shape[1]
-    batch = np.zeros((len(features), longest, dim))
-    mask = np.zeros((len(features), longest), dtype=bool)
-    for i, f in enumerate(features):
-        batch[i, : f.shape[0]] = f
-        mask[i, : f.shape[0]] = True
+    batch, mask = pad_arrays(features)
     return torch.as_tensor(batch), torch.as_tensor(mask)
-
-
-@dataclass(frozen=True)
-class StyleTerm:
-    """The style part of one trajectory's objective: alpha * cost of ``network`` against ``target``.
-
-    For kind "vad" the cost is mean_d (f(xi)_d - target_d)^2; for kind "cost" (SEP) it is mean(o^2)
-    and ``target`` is None (it names the emotion only for the record).
-    """
-
-    architecture: Architecture
-    weights: dict[str, np.ndarray]
-    target: np.ndarray | None
-    """Shape (3,) for kind "vad"."""
-    alpha: float

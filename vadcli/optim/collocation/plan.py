@@ -12,7 +12,7 @@ import numpy as np
 
 from vadcli.errors import InvalidInputError
 from vadcli.model import casadi_net
-from vadcli.model.style_net import Architecture, StyleTerm
+from vadcli.model.network import Architecture, StyleTerm
 from vadcli.optim.collocation.problem import (
     TARGET_SIZE,
     CollocationRobot,

@@ -16,7 +16,7 @@ import numpy as np
 
 from vadcli.errors import InvalidInputError
 from vadcli.model import casadi_net
-from vadcli.model.style_net import Architecture, StyleTerm
+from vadcli.model.network import Architecture, StyleTerm
 from vadcli.types import VAD_AXES, FloatArray, Task, Trajectory
 
 if TYPE_CHECKING:

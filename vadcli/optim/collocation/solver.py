@@ -19,7 +19,7 @@ import casadi as ca
 import numpy as np
 
 from vadcli.errors import InvalidInputError
-from vadcli.model.style_net import StyleTerm
+from vadcli.model.network import StyleTerm
 from vadcli.optim.collocation.problem import CollocationRobot, evaluate_style_cost
 from vadcli.optim.collocation.transcription import Lifting, Transcription
 from vadcli.types import FloatArray, SolveRecord, Task, Trajectory

@@ -34,7 +34,7 @@ import casadi as ca
 import numpy as np
 
 from vadcli.model import casadi_net
-from vadcli.model.style_net import Architecture
+from vadcli.model.network import Architecture
 from vadcli.optim.collocation.problem import TARGET_SIZE, CollocationRobot, Dimensions
 from vadcli.types import FloatArray, Task, Trajectory
 
