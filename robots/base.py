@@ -118,6 +118,20 @@ class TorchRobot(Robot, Protocol):
 
 
 @runtime_checkable
+class NumpyTwins(Protocol):
+    """A shooting robot with numpy twins of the torch functions the planner needs around a compiled
+    loop (``task_tensor``, ``torch_features``), so planning with the loop imports no torch."""
+
+    def task_array(self, tasks: list[Task]) -> FloatArray:
+        """Shape (B, P): ``task_tensor``'s numbers as float64."""
+        ...
+
+    def batch_features(self, states: FloatArray, dt: FloatArray, task: FloatArray) -> FloatArray:
+        """Shape (B, T, F) from states (B, T + 1, S), dt (B,), task (B, P): ``torch_features`` in numpy."""
+        ...
+
+
+@runtime_checkable
 class HasUnits(Protocol):
     """A robot that names the unit of each state and control (``"px/s"``, ``"rad"``, ``"1"``: none)."""
 

@@ -19,10 +19,10 @@ forward and backward pass and the success projection) in C, which removes torch'
 
 from __future__ import annotations
 
-from typing import Any
+from functools import cache
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import torch
 
 from robots.vacuumbot import native
 from robots.vacuumbot.model import (
@@ -38,6 +38,9 @@ from robots.vacuumbot.model import (
     WORLD_WIDTH,
     VacuumBotParameters,
 )
+
+if TYPE_CHECKING:
+    import torch
 
 
 def _forward(
@@ -172,61 +175,69 @@ def _stack(tape: dict[str, np.ndarray], copies: int) -> dict[str, np.ndarray]:
     return {name: np.concatenate([value] * copies, axis=1) for name, value in tape.items()}
 
 
-class _Rollout(torch.autograd.Function):
-    @staticmethod
-    def forward(  # type: ignore[override]
-        ctx: Any,
-        initial: torch.Tensor,
-        controls: torch.Tensor,
-        dt: torch.Tensor,
-        active: torch.Tensor,
-        parameters: VacuumBotParameters,
-        probe: Probe | None,
-    ) -> torch.Tensor:
-        c = controls.detach().numpy()
-        d = dt.detach().numpy()
-        act = active.numpy()
-        tape: dict[str, np.ndarray] | None
-        if native.available():
-            states, tape = native.forward(initial.detach().numpy(), c, d, act, parameters), None
-        else:
-            states, tape = _forward(initial.detach().numpy(), c, d, act, parameters)
-        ctx.saved = (states, c, d, act, tape, parameters, probe)
-        return torch.from_numpy(states)
+@cache
+def _autograd_function() -> Any:
+    """The rollout as a ``torch.autograd.Function`` (defined on first use: torch is imported only by the
+    planner's torch loop, never around the compiled one)."""
+    import torch
 
-    @staticmethod
-    def backward(ctx: Any, grad_output: torch.Tensor) -> tuple[Any, ...]:  # type: ignore[override]
-        states, c, d, act, tape, parameters, probe = ctx.saved
-        grad = grad_output.numpy()
-        if tape is None:  # the compiled kernel: both cotangents in one pass
-            with_probe = probe is not None and probe.final_cotangent is not None
-            cotangents = np.zeros((2 if with_probe else 1, *grad.shape))
-            cotangents[0] = grad
-            if with_probe:
-                cotangents[1, :, -1] = probe.final_cotangent
-            stacked_controls, stacked_dt = native.backward(cotangents, states, c, d, act, parameters)
-            grad_controls, grad_dt = stacked_controls[0], stacked_dt[0]
-            if with_probe:
-                probe.controls_gradient, probe.dt_gradient = stacked_controls[1], stacked_dt[1]
-        elif probe is None or probe.final_cotangent is None:
-            grad_controls, grad_dt = _backward(grad, states, c, d, act, tape, parameters)
-        else:
-            extra = np.zeros_like(grad)
-            extra[:, -1] = probe.final_cotangent
-            stacked_controls, stacked_dt = _backward(
-                np.concatenate([grad, extra]),
-                np.concatenate([states, states]),
-                np.concatenate([c, c]),
-                np.concatenate([d, d]),
-                np.concatenate([act, act]),
-                _stack(tape, 2),
-                parameters,
-            )
-            size = grad.shape[0]
-            grad_controls, grad_dt = stacked_controls[:size], stacked_dt[:size]
-            probe.controls_gradient = stacked_controls[size:]
-            probe.dt_gradient = stacked_dt[size:]
-        return None, torch.from_numpy(grad_controls), torch.from_numpy(grad_dt), None, None, None
+    class _Rollout(torch.autograd.Function):
+        @staticmethod
+        def forward(  # type: ignore[override]
+            ctx: Any,
+            initial: torch.Tensor,
+            controls: torch.Tensor,
+            dt: torch.Tensor,
+            active: torch.Tensor,
+            parameters: VacuumBotParameters,
+            probe: Probe | None,
+        ) -> torch.Tensor:
+            c = controls.detach().numpy()
+            d = dt.detach().numpy()
+            act = active.numpy()
+            tape: dict[str, np.ndarray] | None
+            if native.available():
+                states, tape = native.forward(initial.detach().numpy(), c, d, act, parameters), None
+            else:
+                states, tape = _forward(initial.detach().numpy(), c, d, act, parameters)
+            ctx.saved = (states, c, d, act, tape, parameters, probe)
+            return torch.from_numpy(states)
+
+        @staticmethod
+        def backward(ctx: Any, grad_output: torch.Tensor) -> tuple[Any, ...]:  # type: ignore[override]
+            states, c, d, act, tape, parameters, probe = ctx.saved
+            grad = grad_output.numpy()
+            if tape is None:  # the compiled kernel: both cotangents in one pass
+                with_probe = probe is not None and probe.final_cotangent is not None
+                cotangents = np.zeros((2 if with_probe else 1, *grad.shape))
+                cotangents[0] = grad
+                if with_probe:
+                    cotangents[1, :, -1] = probe.final_cotangent
+                stacked_controls, stacked_dt = native.backward(cotangents, states, c, d, act, parameters)
+                grad_controls, grad_dt = stacked_controls[0], stacked_dt[0]
+                if with_probe:
+                    probe.controls_gradient, probe.dt_gradient = stacked_controls[1], stacked_dt[1]
+            elif probe is None or probe.final_cotangent is None:
+                grad_controls, grad_dt = _backward(grad, states, c, d, act, tape, parameters)
+            else:
+                extra = np.zeros_like(grad)
+                extra[:, -1] = probe.final_cotangent
+                stacked_controls, stacked_dt = _backward(
+                    np.concatenate([grad, extra]),
+                    np.concatenate([states, states]),
+                    np.concatenate([c, c]),
+                    np.concatenate([d, d]),
+                    np.concatenate([act, act]),
+                    _stack(tape, 2),
+                    parameters,
+                )
+                size = grad.shape[0]
+                grad_controls, grad_dt = stacked_controls[:size], stacked_dt[:size]
+                probe.controls_gradient = stacked_controls[size:]
+                probe.dt_gradient = stacked_dt[size:]
+            return None, torch.from_numpy(grad_controls), torch.from_numpy(grad_dt), None, None, None
+
+    return _Rollout
 
 
 def fast_rollout(
@@ -238,7 +249,7 @@ def fast_rollout(
     probe: Probe | None = None,
 ) -> torch.Tensor:
     """Same contract as ``VacuumBot.rollout``; differentiable w.r.t. controls and dt (not the start)."""
-    result: torch.Tensor = _Rollout.apply(initial, controls, dt, active, parameters, probe)
+    result: torch.Tensor = _autograd_function().apply(initial, controls, dt, active, parameters, probe)
     return result
 
 
@@ -286,6 +297,15 @@ class Rollout:
         probe: Any = None,
     ) -> torch.Tensor:
         return fast_rollout(initial, controls, dt, active, self.parameters, probe)
+
+    def forward_numpy(
+        self, initial: np.ndarray, controls: np.ndarray, dt: np.ndarray, active: np.ndarray
+    ) -> np.ndarray | None:
+        """States (B, T + 1, 6) in numpy from the compiled kernel, bit for bit what ``__call__`` returns
+        with it; None when the kernel was not built (the planner then evaluates in torch)."""
+        if not native.available():
+            return None
+        return native.forward(initial, controls, dt, active, self.parameters)
 
     def optimise_stage(
         self,

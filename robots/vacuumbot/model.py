@@ -146,9 +146,13 @@ class VacuumBot:
     def task_tensor(self, tasks: list[Task]) -> torch.Tensor:
         import torch
 
-        return torch.tensor(
-            [[float(t.params["start_x"]), float(t.params["dust_x"])] for t in tasks], dtype=torch.float64
-        )
+        return torch.from_numpy(self.task_array(tasks))
+
+    def task_array(self, tasks: list[Task]) -> FloatArray:
+        """Shape (B, 2): each task's start and dust x (``task_tensor`` in numpy)."""
+        return np.array(
+            [[float(t.params["start_x"]), float(t.params["dust_x"])] for t in tasks], dtype=np.float64
+        ).reshape(len(tasks), 2)
 
     # -------------------------------------------------------------------------------- dynamics
     def simulate(self, task: Task, controls: FloatArray, dt: float) -> Trajectory:
@@ -254,6 +258,14 @@ class VacuumBot:
         dust = (task[:, 1] / WORLD_WIDTH)[:, None, None].expand(-1, steps, 1)
         dts = dt[:, None, None].expand(-1, steps, 1)
         return torch.cat([waypoints, dust, dts], -1)
+
+    def batch_features(self, states: FloatArray, dt: FloatArray, task: FloatArray) -> FloatArray:
+        """``torch_features`` in numpy: (B, T, 8) from states (B, T + 1, 6), dt (B,), task (B, 2)."""
+        waypoints = (states[:, 1:] - STATE_LOW) / (STATE_HIGH - STATE_LOW)
+        batch, steps = waypoints.shape[:2]
+        dust = np.broadcast_to((task[:, 1] / WORLD_WIDTH)[:, None, None], (batch, steps, 1))
+        dts = np.broadcast_to(np.asarray(dt, dtype=np.float64)[:, None, None], (batch, steps, 1))
+        return np.concatenate([waypoints, dust, dts], -1)
 
     def features(self, trajectory: Trajectory) -> FloatArray:
         waypoints = (trajectory.states[1:] - STATE_LOW) / (STATE_HIGH - STATE_LOW)

@@ -57,18 +57,16 @@ def check_compatible(model: ModelRecord, session: Session) -> list[np.ndarray]:
 
 
 def emotion_costs(model: ModelRecord, features: list[np.ndarray]) -> dict[str, np.ndarray]:
-    """SEP / SEP-ALL: emotion -> (B,) style cost mean(o^2) of that emotion's network."""
-    import torch
-
-    from vadcli.model.style_net import Architecture, StyleNet, pad_features
+    """SEP / SEP-ALL: emotion -> (B,) style cost mean(o^2) of that emotion's network (numpy, no torch)."""
+    from vadcli.model.network import Architecture, check_weights, pad_arrays, style_cost
 
     architecture = Architecture.from_dict(dict(model.architecture))
-    batch, mask = pad_features(features)
+    batch, mask = pad_arrays(features)
     costs = {}
     for name in sorted(model.networks):
-        net = StyleNet.from_weights(architecture, dict(model.networks[name]))
-        with torch.no_grad():
-            costs[name] = net.style_cost(batch, mask, None).numpy()
+        weights = dict(model.networks[name])
+        check_weights(architecture, weights, name)
+        costs[name] = style_cost(architecture, weights, batch, mask, None)
     return costs
 
 

@@ -111,3 +111,51 @@ class StyleTerm:
     target: np.ndarray | None
     """Shape (3,) for kind "vad"."""
     alpha: float
+
+
+# ------------------------------------------------------------------------------ forward pass in numpy
+def _elu(x: np.ndarray) -> np.ndarray:
+    result: np.ndarray = np.where(x > 0.0, x, np.expm1(np.minimum(x, 0.0)))
+    return result
+
+
+def forward(
+    architecture: Architecture, weights: dict[str, np.ndarray], features: np.ndarray, mask: np.ndarray
+) -> np.ndarray:
+    """The network in numpy (float64), as ``StyleNet.forward``: features (B, T, F) and mask (B, T) bool
+    -> (B, 3) VAD (kind "vad") or (B, H2) (kind "cost"). Equal to the torch network to rounding (a test
+    holds them within 1e-12), not bit for bit: torch's matrix products and exponentials are MKL's."""
+    features = np.asarray(features, dtype=np.float64)
+    h = _elu(features @ np.asarray(weights["waypoint.weight"]).T + weights["waypoint.bias"])
+    present = np.asarray(mask, dtype=bool)[..., None]
+    count = np.maximum(present.sum(1), 1.0)
+    mean = np.where(present, h, 0.0).sum(1) / count
+    masked = np.where(present, h, -np.inf)
+    peak = masked.max(1)
+    finite_peak = np.where(np.isfinite(peak), peak, 0.0)
+    with np.errstate(divide="ignore"):
+        pooled = np.log(np.exp(masked - finite_peak[:, None]).sum(1)) + finite_peak
+    z = np.concatenate([mean, pooled], -1) @ np.asarray(weights["hidden.weight"]).T + weights["hidden.bias"]
+    if architecture.kind != "vad":
+        return z
+    out: np.ndarray = np.tanh(_elu(z) @ np.asarray(weights["head.weight"]).T + weights["head.bias"])
+    return out
+
+
+def style_cost(
+    architecture: Architecture,
+    weights: dict[str, np.ndarray],
+    features: np.ndarray,
+    mask: np.ndarray,
+    target: np.ndarray | None,
+) -> np.ndarray:
+    """(B,) style cost, as ``StyleNet.style_cost``: mean_d (f - e)^2 for kind "vad" (target (B, 3)),
+    mean(o^2) for kind "cost"."""
+    out = forward(architecture, weights, features, mask)
+    if architecture.kind != "vad":
+        cost: np.ndarray = (out**2).mean(-1)
+        return cost
+    if target is None:
+        raise ValueError("a vad network's style cost needs a target")
+    cost = ((out - target) ** 2).mean(-1)
+    return cost

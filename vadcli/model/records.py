@@ -1,13 +1,16 @@
-"""Between stored models (ModelRecord) and what optimisers need (StyleTerm)."""
+"""Between stored models (ModelRecord) and what optimisers need (StyleTerm).
+
+Nothing here imports torch: an untrained network is drawn by ``vadcli.torch_random`` (bit for bit
+PyTorch's default init) and predictions use the numpy forward pass of ``vadcli.model.network``.
+"""
 
 from __future__ import annotations
 
 import numpy as np
-import torch
 
 from robots.base import Robot
 from vadcli.errors import InvalidInputError, PreconditionError
-from vadcli.model.style_net import Architecture, StyleNet, StyleTerm
+from vadcli.model.network import Architecture, StyleTerm, check_weights, forward, pad_arrays
 from vadcli.seeding import child_seed
 from vadcli.session.model import ModelRecord
 from vadcli.types import VAD
@@ -49,17 +52,29 @@ def default_architecture(robot: Robot, kind: str = "vad") -> Architecture:
 
 
 def untrained_model(robot: Robot, seed: int) -> ModelRecord:
-    """A randomly initialised network (PyTorch's default init, seeded): f_theta before any label."""
+    """A randomly initialised network (PyTorch's default init, seeded): f_theta before any label.
+
+    The weights are those of ``torch.manual_seed(init_seed); StyleNet(architecture)``, bit for bit,
+    drawn without torch (``vadcli.torch_random``)."""
+    from vadcli.torch_random import TorchGenerator, linear_init
+
     architecture = default_architecture(robot)
     generator_seed = child_seed(seed, "untrained-network")
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(generator_seed)
-        net = StyleNet(architecture)
+    generator = TorchGenerator(generator_seed)
+    layers = [
+        ("waypoint", architecture.feature_dim, architecture.waypoint_hidden),
+        ("hidden", 2 * architecture.waypoint_hidden, architecture.trajectory_hidden),
+    ]
+    if architecture.kind == "vad":
+        layers.append(("head", architecture.trajectory_hidden, 3))
+    weights: dict[str, np.ndarray] = {}
+    for name, inputs, outputs in layers:
+        weights[f"{name}.weight"], weights[f"{name}.bias"] = linear_init(generator, inputs, outputs)
     return ModelRecord(
         method="ours",
         robot=robot.spec.name,
         architecture=architecture.as_dict(),
-        networks={"vad": net.weights()},
+        networks={"vad": weights},
         training={"labels": 0, "init_seed": generator_seed, "note": "untrained"},
     )
 
@@ -86,26 +101,21 @@ def predict(model: ModelRecord, features: list[np.ndarray]) -> np.ndarray:
     """The model's VAD prediction (B, 3) for trajectories' features (ours only)."""
     if model.method != "ours":
         raise PreconditionError(f"a {model.method} model predicts costs, not VAD")
-    from vadcli.model.style_net import pad_features
-
-    net = StyleNet.from_weights(Architecture.from_dict(dict(model.architecture)), dict(model.networks["vad"]))
-    batch, mask = pad_features(features)
-    with torch.no_grad():
-        return net(batch, mask).numpy()
+    architecture = Architecture.from_dict(dict(model.architecture))
+    weights = dict(model.networks["vad"])
+    check_weights(architecture, weights)
+    batch, mask = pad_arrays(features)
+    return forward(architecture, weights, batch, mask)
 
 
 def member_predictions(model: ModelRecord, features: list[np.ndarray]) -> np.ndarray:
     """Every ensemble member's VAD (K, B, 3) for trajectories' features (ours only)."""
-    from vadcli.model.batched import stack, stacked_forward
-    from vadcli.model.style_net import pad_features
-
     architecture = Architecture.from_dict(dict(model.architecture))
-    for index, weights in enumerate(ensemble_members(model)):
-        StyleNet.check_weights(architecture, weights, member_name(index))
-    parameters = stack(architecture, ensemble_members(model))
-    batch, mask = pad_features(features)
-    with torch.no_grad():
-        return stacked_forward(parameters, batch, mask).numpy()
+    members = ensemble_members(model)
+    for index, weights in enumerate(members):
+        check_weights(architecture, weights, member_name(index))
+    batch, mask = pad_arrays(features)
+    return np.stack([forward(architecture, weights, batch, mask) for weights in members])
 
 
 def predict_with_spread(model: ModelRecord, features: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:

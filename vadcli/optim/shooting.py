@@ -16,6 +16,15 @@ A robot's rollout may run a whole stage in compiled code (``CompiledStage``; Vac
 the style network by hand): the same loop step for step, so results agree with ``_optimise`` here to
 rounding (a test holds them equal), at microseconds per iteration instead of torch's milliseconds. A
 stage with a style function from outside (``style_override``) always runs here.
+
+Torch is imported only where it is used. The batch is set up in numpy (the restarts' perturbations are
+torch's ``randn`` draws, emulated bit for bit by ``vadcli.torch_random``); when every stage ran in the
+compiled loop and the robot has numpy twins (``robots.base.NumpyTwins``), the final evaluation is numpy
+and the kernel's rollout too, so planning VacuumBot imports no torch at all. Without the kernel the
+torch loop and a torch evaluation run as before. The two evaluations agree to rounding, not bit for bit:
+the numpy one takes dt as the C library's exp of the logit (the dt the compiled loop evaluated its best
+iterate at; torch's exp is MKL's, and differs in the last bit for about 0.5% of values), and its style
+cost is the numpy network's (torch's is MKL's matrix products; they differ by about 1e-16).
 """
 
 from __future__ import annotations
@@ -25,20 +34,26 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
-import torch
 
-from robots.base import TorchRobot
+from robots.base import NumpyTwins, TorchRobot
 from vadcli.errors import InvalidOptionError
-from vadcli.model.style_net import StyleNet, StyleTerm, weights_hash
+from vadcli.model.network import Architecture, StyleTerm, weights_hash
+from vadcli.model.network import style_cost as network_style_cost
+from vadcli.torch_random import TorchGenerator
 from vadcli.types import VAD, SolveRecord, Task, Trajectory
+
+if TYPE_CHECKING:
+    import torch
+
+    from vadcli.model.style_net import StyleNet
 
 Progress = Callable[[int, int], None]
 """progress(done_iterations, total_iterations)"""
 
-StyleFunction = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
+StyleFunction = Callable[["torch.Tensor", "torch.Tensor", "torch.Tensor"], "torch.Tensor"]
 """style(states (B, T+1, S), dt (B,), active (B, T)) -> (B,) style cost."""
 
 
@@ -80,6 +95,10 @@ def style_function_from_terms(
 
     Returns the function (None when no trajectory has a style term) and alpha per trajectory (B,).
     """
+    import torch
+
+    from vadcli.model.style_net import StyleNet
+
     alphas = torch.tensor([0.0 if t is None else t.alpha for t in terms], dtype=torch.float64)
     groups: dict[str, tuple[StyleNet, list[int]]] = {}
     targets = torch.zeros(len(terms), 3, dtype=torch.float64)
@@ -110,46 +129,46 @@ def style_function_from_terms(
     return style, alphas
 
 
-class _Batch:
-    """Tensors of one batch: padded controls, masks, the time-step parameter and the rollout.
+class _Setup:
+    """The batch in numpy: padded warm-start controls, masks, starts and the time-step parameter.
 
     Controls are optimised in time-scaled form: the applied control is ``u = v * (dt0 / dt) ** e``
     with the robot's exponent e per channel (2 for channels whose path should not change when the motion
     is slowed down), so a change of dt changes the speed of a motion rather than where it goes. The box
     |u| <= 1 becomes |v| <= (dt / dt0) ** e, enforced by projection.
+
+    ``active`` (B, T) bool, ``initial`` (B, S), ``initial_controls`` (B, T, U), ``initial_logit`` (B,).
     """
 
-    def __init__(
-        self,
-        robot: TorchRobot,
-        tasks: Sequence[Task],
-        rollout: Callable[..., torch.Tensor],
-        probe_factory: Callable[[], Any] | None = None,
-    ) -> None:
+    def __init__(self, robot: TorchRobot, tasks: Sequence[Task]) -> None:
         self.robot = robot
         self.tasks = list(tasks)
         self.horizons = [robot.horizon(t) for t in tasks]
         steps = max(self.horizons)
         size = len(tasks)
-        self.active = torch.zeros(size, steps, dtype=torch.bool)
-        controls = torch.zeros(size, steps, len(robot.spec.control_names), dtype=torch.float64)
+        self.active = np.zeros((size, steps), dtype=bool)
+        controls = np.zeros((size, steps, len(robot.spec.control_names)), dtype=np.float64)
         for i, (task, horizon) in enumerate(zip(tasks, self.horizons, strict=True)):
             self.active[i, :horizon] = True
             # The warm start is put inside the box |u| <= 1, so even an iterate of 0 iterations is a motion
             # the robot can make.
-            controls[i, :horizon] = torch.as_tensor(robot.initial_controls(task)).clamp(-1.0, 1.0)
-        self.initial = torch.as_tensor(np.stack([robot.initial_state(t) for t in tasks]))
-        self.task_tensor = robot.task_tensor(self.tasks)
+            controls[i, :horizon] = np.clip(np.asarray(robot.initial_controls(task), dtype=np.float64), -1, 1)
+        self.initial = np.stack([np.asarray(robot.initial_state(t), dtype=np.float64) for t in tasks])
         self.initial_controls = controls
         low, high = robot.spec.dt_bounds_s
         self.nominal_dt = robot.spec.nominal_dt_s
         self.log_low, self.log_high = math.log(low), math.log(high)
         fraction = (math.log(self.nominal_dt) - self.log_low) / (self.log_high - self.log_low)
-        self.initial_logit = torch.full((size,), math.log(fraction / (1.0 - fraction)), dtype=torch.float64)
-        self.exponents = torch.as_tensor(robot.control_time_exponents, dtype=torch.float64)
-        self.projection_weights = torch.as_tensor(robot.success_projection_weights, dtype=torch.float64)
-        self.rollout = rollout
-        self.probe_factory = probe_factory
+        self.initial_logit = np.full(size, math.log(fraction / (1.0 - fraction)), dtype=np.float64)
+        self.exponents = np.asarray(robot.control_time_exponents, dtype=np.float64)
+        self.projection_weights = np.asarray(robot.success_projection_weights, dtype=np.float64)
+
+    def task_array(self) -> np.ndarray:
+        """(B, P) the robot's task numbers (its numpy twin where it has one)."""
+        if isinstance(self.robot, NumpyTwins):
+            return self.robot.task_array(self.tasks)
+        array: np.ndarray = self.robot.task_tensor(self.tasks).numpy()
+        return array
 
     def diversify(self, start_indices: Sequence[int]) -> None:
         """Start k > 0 from a different time step and with perturbed controls (deterministic)."""
@@ -157,13 +176,12 @@ class _Batch:
             if k == 0:
                 continue
             # The perturbation depends only on the task and the start, never on the rest of the batch.
+            # It is torch.randn under torch.Generator().manual_seed(seed), drawn without torch.
             digest = hashlib.sha256(f"{self.tasks[i].to_json()}|{k}".encode()).digest()
-            generator = torch.Generator().manual_seed(int.from_bytes(digest[:8], "little") % 2**63)
+            generator = TorchGenerator(int.from_bytes(digest[:8], "little") % 2**63)
             horizon = self.horizons[i]
-            noise_i = torch.zeros(self.initial_controls.shape[1:], dtype=torch.float64)
-            noise_i[:horizon] = torch.randn(
-                (horizon, self.initial_controls.shape[2]), generator=generator, dtype=torch.float64
-            )
+            noise_i = np.zeros(self.initial_controls.shape[1:], dtype=np.float64)
+            noise_i[:horizon] = generator.randn((horizon, self.initial_controls.shape[2]))
             factor = START_DT_FACTORS[k % len(START_DT_FACTORS)] if k < len(START_DT_FACTORS) else 1.0
             dt = min(
                 max(self.nominal_dt * factor, math.exp(self.log_low) * 1.01), math.exp(self.log_high) * 0.99
@@ -173,9 +191,44 @@ class _Batch:
             scaled = self.initial_controls[i] * (self.nominal_dt / dt) ** 2 * (self.exponents > 0)
             scaled = scaled + self.initial_controls[i] * (self.exponents == 0)
             perturbed = scaled + 0.15 * noise_i * self.active[i, :, None]
-            self.initial_controls[i] = perturbed.clamp(-1.0, 1.0)
+            self.initial_controls[i] = np.clip(perturbed, -1.0, 1.0)
+
+    def dt(self, logit: np.ndarray) -> np.ndarray:
+        """(B,) time steps of logits, with the C library's exp as the compiled loop computes them."""
+        span = self.log_high - self.log_low
+        return np.array(
+            [math.exp(self.log_low + (1.0 / (1.0 + math.exp(-value))) * span) for value in logit.tolist()],
+            dtype=np.float64,
+        )
+
+
+class _Batch:
+    """The batch as torch tensors, and the rollout, for the planner's torch loop and evaluation."""
+
+    def __init__(
+        self,
+        setup: _Setup,
+        rollout: Callable[..., torch.Tensor],
+        probe_factory: Callable[[], Any] | None = None,
+    ) -> None:
+        import torch
+
+        self.robot = setup.robot
+        self.tasks = setup.tasks
+        self.horizons = setup.horizons
+        self.active = torch.from_numpy(setup.active)
+        self.initial = torch.from_numpy(setup.initial)
+        self.task_tensor = setup.robot.task_tensor(self.tasks)
+        self.nominal_dt = setup.nominal_dt
+        self.log_low, self.log_high = setup.log_low, setup.log_high
+        self.exponents = torch.from_numpy(setup.exponents)
+        self.projection_weights = torch.from_numpy(setup.projection_weights)
+        self.rollout = rollout
+        self.probe_factory = probe_factory
 
     def dt(self, logit: torch.Tensor) -> torch.Tensor:
+        import torch
+
         return torch.exp(self.log_low + torch.sigmoid(logit) * (self.log_high - self.log_low))
 
     def scale(self, dt: torch.Tensor) -> torch.Tensor:
@@ -183,6 +236,8 @@ class _Batch:
         return ((self.nominal_dt / dt)[:, None, None]) ** self.exponents
 
     def clamp_(self, variables: torch.Tensor, dt: torch.Tensor) -> None:
+        import torch
+
         limit = 1.0 / self.scale(dt)
         variables.copy_(torch.maximum(torch.minimum(variables, limit), -limit) * self.active[..., None])
 
@@ -205,6 +260,8 @@ class _Batch:
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """dg/d(controls), dg/d(dt). With a probe, only dg/ds_T is computed now (the rest comes in the
         loss's backward pass); without, a second autograd pass through the rollout."""
+        import torch
+
         if probe is not None:
             final = states[:, -1].detach().requires_grad_(True)
             value = self.robot.torch_success_error(final, self.task_tensor)
@@ -304,15 +361,13 @@ def _plan_once(
     probe_factory = None
     if rollout is None:
         rollout, probe_factory = _default_rollout(robot)
-    batch = _Batch(robot, tasks, rollout, probe_factory)
+    setup = _Setup(robot, tasks)
     if start_indices is not None:
-        batch.diversify(start_indices)
-    style: StyleFunction | None
-    if style_override is not None:
-        style, alphas = style_override
-    else:
-        style, alphas = style_function_from_terms(robot, tasks, styles)
-    total = options.base_iterations + (options.style_iterations if style is not None else 0)
+        setup.diversify(start_indices)
+    context = _Context(setup, rollout, probe_factory, styles, style_override)
+    has_style = context.has_style()
+    alphas = context.alphas()
+    total = options.base_iterations + (options.style_iterations if has_style else 0)
     done = [0]
 
     def tick(n: int) -> None:
@@ -322,11 +377,11 @@ def _plan_once(
 
     start = time.perf_counter()
     compiled_terms = None if style_override is not None else styles
-    controls, logit, base_stats = _stage(
-        batch,
-        batch.initial_controls,
-        batch.initial_logit,
-        None,
+    controls, logit, base_stats, base_compiled = _stage(
+        context,
+        setup.initial_controls,
+        setup.initial_logit,
+        False,
         None,
         alphas,
         options,
@@ -336,24 +391,26 @@ def _plan_once(
     base_time = time.perf_counter() - start
     base_logit = logit
     style_stats = base_stats
-    if style is not None:
-        controls, logit, style_stats = _stage(
-            batch, controls, logit, style, compiled_terms, alphas, options, options.style_iterations, tick
+    style_compiled = True
+    if has_style:
+        controls, logit, style_stats, style_compiled = _stage(
+            context, controls, logit, True, compiled_terms, alphas, options, options.style_iterations, tick
         )
     wall = time.perf_counter() - start
-    with torch.no_grad():
-        dt = batch.dt(logit)
-        states = batch.rollout(batch.initial, controls, dt, batch.active)  # controls are applied ones
-        base_dt = batch.dt(base_logit)
-        style_cost = style(states, dt, batch.active) if style is not None else torch.zeros(len(tasks))
+    evaluation = None
+    if base_compiled and style_compiled and style_override is None:
+        evaluation = _evaluate_numpy(context, controls, logit, base_logit)
+    if evaluation is None:
+        evaluation = _evaluate_torch(context, controls, logit, base_logit)
+    states, dt, base_dt, style_cost = evaluation
     trajectories = []
     for i, task in enumerate(tasks):
-        horizon = batch.horizons[i]
+        horizon = setup.horizons[i]
         term = styles[i]
-        traj_states = states[i, : horizon + 1].numpy().copy()
-        traj_controls = controls[i, :horizon].numpy().copy()
+        traj_states = states[i, : horizon + 1].copy()
+        traj_controls = controls[i, :horizon].copy()
         dts = np.full(horizon, float(dt[i]))
-        styled = style is not None and float(alphas[i]) > 0
+        styled = has_style and float(alphas[i]) > 0
         stats = style_stats if styled else base_stats
         success_value = float(stats["best_g"][i])
         solved = bool(stats["found"][i])
@@ -396,6 +453,102 @@ def _plan_once(
     return trajectories
 
 
+class _Context:
+    """What the stages and the evaluation of one batch share: the numpy set-up, the rollout, the style
+    terms, and (built on first use, since torch is imported only then) the torch batch and style."""
+
+    def __init__(
+        self,
+        setup: _Setup,
+        rollout: Callable[..., torch.Tensor],
+        probe_factory: Callable[[], Any] | None,
+        styles: Sequence[StyleTerm | None],
+        style_override: tuple[StyleFunction, torch.Tensor] | None,
+    ) -> None:
+        self.setup = setup
+        self.rollout = rollout
+        self.probe_factory = probe_factory
+        self.styles = list(styles)
+        self.style_override = style_override
+        self._torch: tuple[_Batch, StyleFunction | None] | None = None
+
+    def has_style(self) -> bool:
+        return self.style_override is not None or any(term is not None for term in self.styles)
+
+    def alphas(self) -> np.ndarray:
+        """(B,) the style weight of each trajectory."""
+        if self.style_override is not None:
+            return np.asarray(self.style_override[1].numpy(), dtype=np.float64)
+        return np.array([0.0 if t is None else t.alpha for t in self.styles], dtype=np.float64)
+
+    def torch_parts(self) -> tuple[_Batch, StyleFunction | None]:
+        """The torch batch and style function (for the torch loop and the torch evaluation)."""
+        if self._torch is None:
+            batch = _Batch(self.setup, self.rollout, self.probe_factory)
+            style: StyleFunction | None
+            if self.style_override is not None:
+                style = self.style_override[0]
+            else:
+                style, _ = style_function_from_terms(self.setup.robot, self.setup.tasks, self.styles)
+            self._torch = (batch, style)
+        return self._torch
+
+
+Evaluation = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+"""states (B, T + 1, S), dt (B,), the base stage's dt (B,), style cost (B,)."""
+
+
+def _evaluate_numpy(
+    context: _Context, controls: np.ndarray, logit: np.ndarray, base_logit: np.ndarray
+) -> Evaluation | None:
+    """The optimised trajectories' states, time steps and style costs in numpy and the compiled rollout;
+    None when the rollout or the robot has no numpy twin (the torch evaluation then runs)."""
+    setup = context.setup
+    forward = getattr(context.rollout, "forward_numpy", None)
+    if forward is None or not isinstance(setup.robot, NumpyTwins):
+        return None
+    dt = setup.dt(logit)
+    states = forward(setup.initial, controls, dt, setup.active)
+    if states is None:
+        return None
+    groups: dict[str, tuple[StyleTerm, list[int]]] = {}
+    for index, term in enumerate(context.styles):
+        if term is not None:
+            key = weights_hash(term.weights) + term.architecture.kind
+            groups.setdefault(key, (term, []))[1].append(index)
+    style_cost = np.zeros(len(setup.tasks))
+    if groups:
+        features = setup.robot.batch_features(states, dt, setup.task_array())
+        for term, indices in groups.values():
+            rows = np.asarray(indices)
+            targets = np.zeros((len(indices), 3))
+            for row, index in enumerate(indices):
+                target = context.styles[index].target  # type: ignore[union-attr]
+                if target is not None:
+                    targets[row] = np.asarray(target, dtype=np.float64)
+            architecture: Architecture = term.architecture
+            style_cost[rows] = network_style_cost(
+                architecture, term.weights, features[rows], setup.active[rows], targets
+            )
+    return states, dt, setup.dt(base_logit), style_cost
+
+
+def _evaluate_torch(
+    context: _Context, controls: np.ndarray, logit: np.ndarray, base_logit: np.ndarray
+) -> Evaluation:
+    """The evaluation in torch (after the torch loop, or for a style function from outside)."""
+    import torch
+
+    batch, style = context.torch_parts()
+    with torch.no_grad():
+        dt = batch.dt(torch.from_numpy(logit))
+        # controls are applied ones
+        states = batch.rollout(batch.initial, torch.from_numpy(controls), dt, batch.active)
+        base_dt = batch.dt(torch.from_numpy(base_logit))
+        style_cost = style(states, dt, batch.active) if style is not None else torch.zeros(len(batch.tasks))
+    return states.numpy(), dt.numpy(), base_dt.numpy(), style_cost.numpy()
+
+
 def _default_rollout(robot: TorchRobot) -> tuple[Callable[..., torch.Tensor], Callable[[], Any] | None]:
     """The robot's fastest differentiable rollout (its registry entry's), and a probe factory when it
     supports one."""
@@ -414,7 +567,9 @@ def _default_rollout(robot: TorchRobot) -> tuple[Callable[..., torch.Tensor], Ca
 class CompiledStage(Protocol):
     """A rollout that can also run a whole stage of the planner (``_optimise``'s loop, step for step) in
     compiled code; VacuumBot's does (``robots/vacuumbot/_rollout.c``). ``optimise_stage`` returns None
-    when it cannot (kernel not built, a network it does not take); the planner then runs the loop here."""
+    when it cannot (kernel not built, a network it does not take); the planner then runs the loop here.
+    A rollout with a ``forward_numpy(initial, controls, dt, active) -> states | None`` lets the planner
+    evaluate the result without torch as well."""
 
     def optimise_stage(
         self,
@@ -434,44 +589,63 @@ class CompiledStage(Protocol):
     ) -> dict[str, np.ndarray] | None: ...
 
 
+Stage = tuple[np.ndarray, np.ndarray, dict[str, np.ndarray], bool]
+"""best applied controls (B, T, U), best logit (B,), statistics, and whether it ran compiled."""
+
+
 def _stage(
-    batch: _Batch,
-    controls: torch.Tensor,
-    logit: torch.Tensor,
-    style: StyleFunction | None,
+    context: _Context,
+    controls: np.ndarray,
+    logit: np.ndarray,
+    styled: bool,
     terms: Sequence[StyleTerm | None] | None,
-    alphas: torch.Tensor,
+    alphas: np.ndarray,
     options: PlanOptions,
     iterations: int,
     tick: Callable[[int], None],
-) -> tuple[torch.Tensor, torch.Tensor, dict[str, np.ndarray]]:
-    """One stage: in the rollout's compiled loop where it has one, else ``_optimise`` here.
+) -> Stage:
+    """One stage: in the rollout's compiled loop where it has one, else ``_optimise`` here (torch).
 
-    ``terms`` are the style terms of the stage (None for the base stage); a stage with a ``style`` but no
+    ``terms`` are the style terms of the stage (None for the base stage); a styled stage without
     ``terms`` (a style function given from outside) always runs here."""
-    if isinstance(batch.rollout, CompiledStage) and (style is None or terms is not None):
-        result = _compiled_stage(batch, batch.rollout, controls, logit, terms, alphas, options, iterations)
+    if isinstance(context.rollout, CompiledStage) and (not styled or terms is not None):
+        result = _compiled_stage(
+            context.setup, context.rollout, controls, logit, terms, alphas, options, iterations
+        )
         if result is not None:
             tick(iterations)
-            return result
-    return _optimise(batch, controls, logit, style, alphas, options, iterations, tick)
+            return (*result, True)
+    import torch
+
+    batch, style = context.torch_parts()
+    best_controls, best_logit, stats = _optimise(
+        batch,
+        torch.from_numpy(controls),
+        torch.from_numpy(logit),
+        style if styled else None,
+        torch.from_numpy(alphas),
+        options,
+        iterations,
+        tick,
+    )
+    return best_controls.numpy(), best_logit.numpy(), stats, False
 
 
 def _compiled_stage(
-    batch: _Batch,
+    setup: _Setup,
     rollout: CompiledStage,
-    controls: torch.Tensor,
-    logit: torch.Tensor,
+    controls: np.ndarray,
+    logit: np.ndarray,
     terms: Sequence[StyleTerm | None] | None,
-    alphas: torch.Tensor,
+    alphas: np.ndarray,
     options: PlanOptions,
     iterations: int,
-) -> tuple[torch.Tensor, torch.Tensor, dict[str, np.ndarray]] | None:
+) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]] | None:
     """The stage in the rollout's kernel, one call per style network of the batch; None if it cannot."""
     size = controls.shape[0]
     groups: dict[str, tuple[str, dict[str, np.ndarray], list[int]]] = {}
     targets = np.zeros((size, 3))
-    alpha = alphas.numpy()
+    alpha = alphas
     for index in range(size):
         term = None if terms is None else terms[index]
         if term is None or alpha[index] == 0.0:
@@ -481,10 +655,10 @@ def _compiled_stage(
         groups.setdefault(key, (term.architecture.kind, term.weights, []))[2].append(index)
         if term.target is not None:
             targets[index] = np.asarray(term.target, dtype=np.float64)
-    low, high = batch.log_low, batch.log_high
-    exponents, weights = batch.exponents.tolist(), batch.projection_weights.tolist()
+    low, high = setup.log_low, setup.log_high
+    exponents, weights = setup.exponents.tolist(), setup.projection_weights.tolist()
     settings = {
-        "nominal_dt": batch.nominal_dt,
+        "nominal_dt": setup.nominal_dt,
         "log_dt_low": low,
         "log_dt_high": high,
         "exponent_x": exponents[0],
@@ -499,9 +673,9 @@ def _compiled_stage(
         "success_margin": options.success_margin,
         "relative_tolerance": options.relative_tolerance,
     }
-    horizons = np.asarray(batch.horizons, dtype=np.int64)
-    initial, start, start_logit = batch.initial.numpy(), controls.numpy(), logit.numpy()
-    task = batch.task_tensor.numpy()
+    horizons = np.asarray(setup.horizons, dtype=np.int64)
+    initial, start, start_logit = setup.initial, controls, logit
+    task = setup.task_array()
     best_controls = np.zeros(start.shape)
     best_logit = np.empty(size)
     stats = {
@@ -533,7 +707,7 @@ def _compiled_stage(
         best_logit[rows] = result["logit"]
         for name in stats:
             stats[name][rows] = result[name]
-    return torch.from_numpy(best_controls), torch.from_numpy(best_logit), stats
+    return best_controls, best_logit, stats
 
 
 class _Adam:
@@ -545,6 +719,8 @@ class _Adam:
     def __init__(
         self, parameters: Sequence[tuple[torch.Tensor, float]], betas: tuple[float, float] = (0.9, 0.999)
     ) -> None:
+        import torch
+
         self.parameters = [(tensor, float(lr)) for tensor, lr in parameters]
         self.beta1, self.beta2 = betas
         self.eps = 1e-8
@@ -555,23 +731,25 @@ class _Adam:
         for tensor, _ in self.parameters:
             tensor.grad = None
 
-    @torch.no_grad()
     def step(self) -> None:
-        beta1, beta2 = self.beta1, self.beta2
-        for index, ((tensor, lr), (mean, square)) in enumerate(
-            zip(self.parameters, self.moments, strict=True)
-        ):
-            grad = tensor.grad
-            if grad is None:
-                continue
-            self.steps[index] += 1.0
-            step = self.steps[index]
-            mean.lerp_(grad, 1 - beta1)
-            square.mul_(beta2).addcmul_(grad, grad, value=1 - beta2)
-            bias_correction1 = 1 - beta1**step
-            bias_correction2 = 1 - beta2**step
-            denominator = (square.sqrt() / bias_correction2**0.5).add_(self.eps)
-            tensor.addcdiv_(mean, denominator, value=-(lr / bias_correction1))
+        import torch
+
+        with torch.no_grad():
+            beta1, beta2 = self.beta1, self.beta2
+            for index, ((tensor, lr), (mean, square)) in enumerate(
+                zip(self.parameters, self.moments, strict=True)
+            ):
+                grad = tensor.grad
+                if grad is None:
+                    continue
+                self.steps[index] += 1.0
+                step = self.steps[index]
+                mean.lerp_(grad, 1 - beta1)
+                square.mul_(beta2).addcmul_(grad, grad, value=1 - beta2)
+                bias_correction1 = 1 - beta1**step
+                bias_correction2 = 1 - beta2**step
+                denominator = (square.sqrt() / bias_correction2**0.5).add_(self.eps)
+                tensor.addcdiv_(mean, denominator, value=-(lr / bias_correction1))
 
 
 def _optimise(
@@ -592,6 +770,8 @@ def _optimise(
     tens of pixels). The constraint's gradient comes from the same backward pass as the objective's when
     the rollout supports a probe (VacuumBot's adjoint), else from a second autograd pass.
     """
+    import torch
+
     size = controls.shape[0]
     variables = (controls / batch.scale(batch.dt(logit))).clone().requires_grad_(True)
     ell = logit.clone().requires_grad_(True)
