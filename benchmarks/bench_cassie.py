@@ -15,11 +15,14 @@ machine inflates least).
 Then, for one grid, the CPU seconds to build each stage's solver against CasADi's serialise and
 load of it (what a cross-process NLP cache would pay instead of the build; ``--no-serialisation``
 skips it), and a cold ``vad query --robot cassie --batch 3`` ``--cold N`` times (default 3) in new
-processes (with ``--baseline DIR``, a copy of the code before a change, interleaved run by run under
-``PYTHONPATH=DIR``).
+processes: without compiled NLPs (``VAD_NO_COMPILE=1``), and with the compiled-NLP cache
+(``vadcli.optim.collocation.compiled``) of a fresh folder, filled by one first run with
+``VAD_COMPILE=now`` (its time, compiles included, is printed as "compiling"); with ``--baseline DIR``,
+a copy of the code before a change, interleaved run by run under ``PYTHONPATH=DIR``. ``--compiled``
+runs the batches on compiled NLPs from ``$VAD_CACHE_DIR`` (compiled first if missing, not timed).
 
 ``python -m benchmarks.bench_cassie [--repeats N] [--tasks 20] [--phases 15] [--model trained]
-[--no-serialisation] [--cold N [--baseline DIR]]``
+[--compiled] [--no-serialisation] [--cold N [--baseline DIR]]``
 """
 
 from __future__ import annotations
@@ -61,10 +64,16 @@ def _summary(case: str, values: list[float], **extra: Any) -> dict[str, Any]:
 
 
 def run(
-    repeats: int, tasks: int = 20, phases: int | None = None, seed: int = 0, model: str = "random"
+    repeats: int,
+    tasks: int = 20,
+    phases: int | None = None,
+    seed: int = 0,
+    model: str = "random",
+    compiled: bool = False,
 ) -> list[dict[str, Any]]:
     """Rows of measurements (see the module docstring); ``repeats`` >= 1 batches of ``tasks`` queries
-    with a ``model`` "random" or "trained" network."""
+    with a ``model`` "random" or "trained" network; with ``compiled``, NLPs from the compiled-NLP
+    cache (``$VAD_CACHE_DIR``; filled first if it lacks them, which is not timed)."""
     import torch
 
     from robots.cassie import Cassie, CassieParameters
@@ -87,7 +96,19 @@ def run(
         StyleTerm(architecture, weights, np.array(EVALUATION_TARGETS[i % 6][1]), 1e5) for i in range(tasks)
     ]
     options = CollocationOptions()
-    cache = NLPCache()
+    if compiled:  # fill the compiled-NLP cache for these grids (a cold compile, not timed)
+        previous = os.environ.get("VAD_COMPILE")
+        os.environ["VAD_COMPILE"] = "now"
+        filling = NLPCache(compiled=True)
+        for task, style in zip(batch, styles, strict=True):
+            steps = robot.intervals(task)
+            filling.get(robot, steps, None, options, "base")
+            filling.get(robot, steps, architecture if style else None, options, "style")
+        if previous is None:
+            del os.environ["VAD_COMPILE"]
+        else:
+            os.environ["VAD_COMPILE"] = previous
+    cache = NLPCache(compiled=compiled)
     base_times: list[float] = []
     style_times: list[float] = []
     base_iterations: list[int] = []
@@ -120,6 +141,7 @@ def run(
             "p90_s": float("nan"),
             "count": cache.builds,
             "total_s": cache.build_time_s,
+            "loaded": cache.loaded,
         },
         _summary("base solve", base_times, iterations_median=statistics.median(base_iterations)),
         _summary("style solve", style_times, iterations_median=statistics.median(style_iterations)),
@@ -193,19 +215,31 @@ REPOSITORY = Path(__file__).resolve().parent.parent
 
 
 def cold(repeats: int, baseline: Path | None = None) -> dict[str, list[tuple[float, float]]]:
-    """(wall, CPU) seconds of a cold ``vad query --robot cassie --batch 3`` (and with ``baseline``),
+    """(wall, CPU) seconds of a cold ``vad query --robot cassie --batch 3``: this code without compiled
+    NLPs (``VAD_NO_COMPILE=1``), this code with the compiled-NLP cache filled (a fresh cache folder,
+    filled by a first run with ``VAD_COMPILE=now``, reported as "compiling"), and ``baseline``,
     interleaved; CPU is the child process's user + system time."""
     import resource
 
-    times: dict[str, list[tuple[float, float]]] = {"this": [], "baseline": []}
-    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    times: dict[str, list[tuple[float, float]]] = {
+        "this": [],
+        "compiling": [],
+        "compiled": [],
+        "baseline": [],
+    }
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VAD_NO_COMPILE", "VAD_COMPILE")}
     with tempfile.TemporaryDirectory() as folder:
         out = Path(folder) / "q.h5"
-        for _ in range(repeats):
-            for which, code in (("this", None), ("baseline", baseline)):
-                if which == "baseline" and code is None:
-                    continue
-                run_env = dict(env, PYTHONPATH=str(code)) if code is not None else env
+        env["VAD_CACHE_DIR"] = str(Path(folder) / "cache")
+        cases: list[tuple[str, Path | None, dict[str, str]]] = [
+            ("this", None, dict(env, VAD_NO_COMPILE="1")),
+            ("compiled", None, env),
+        ]
+        if baseline is not None:
+            cases.append(("baseline", baseline, dict(env, PYTHONPATH=str(baseline))))
+        runs = [[("compiling", None, dict(env, VAD_COMPILE="now"))]] + [cases] * repeats
+        for batch in runs:
+            for which, code, run_env in batch:
                 out.unlink(missing_ok=True)
                 used = resource.getrusage(resource.RUSAGE_CHILDREN)
                 start = time.perf_counter()
@@ -229,7 +263,7 @@ def _format(value: Any) -> str:
 
 
 def print_table(rows: list[dict[str, Any]], title: str) -> None:
-    columns = ["case", "median_s", "p90_s", "count", "total_s", "cpu_s", "iterations_median"]
+    columns = ["case", "median_s", "p90_s", "count", "loaded", "total_s", "cpu_s", "iterations_median"]
     try:
         from rich.console import Console
         from rich.table import Table
@@ -268,15 +302,21 @@ def main(argv: list[str] | None = None) -> None:
     )
     parser.add_argument("--cold", type=int, default=3, help="cold vad query --batch 3 runs (0: none)")
     parser.add_argument("--baseline", type=Path, default=None, help="code before a change (--cold)")
+    parser.add_argument(
+        "--compiled", action="store_true", help="batches on compiled NLPs from $VAD_CACHE_DIR (filled first)"
+    )
     args, _ = parser.parse_known_args(argv)
     load = os.getloadavg()[0]
     grid = "release grid" if args.phases is None else f"{args.phases} phases for every task"
     if args.repeats > 0:
         for model in (args.model,) if args.model else ("random", "trained"):
-            rows = run(args.repeats, tasks=args.tasks, phases=args.phases, model=model)
+            rows = run(
+                args.repeats, tasks=args.tasks, phases=args.phases, model=model, compiled=args.compiled
+            )
             print_table(
                 rows,
-                f"Cassie collocation, {model} network ({grid}; release: base 0.9-5.8 s, "
+                f"Cassie collocation, {model} network ({grid}{', compiled NLPs' if args.compiled else ''}; "
+                "release: base 0.9-5.8 s, "
                 "style 1.3-6.3 s, + ~3 s build per trajectory)",
             )
     if args.serialisation:

@@ -38,11 +38,21 @@ class NLPKey(NamedTuple):
 @dataclass
 class NLPCache:
     """Built solvers (transcription + IPOPT) by robot, its parameters, grid size, architecture, stage
-    and the options that are built in."""
+    and the options that are built in.
+
+    With ``compiled`` (the process-wide ``DEFAULT_CACHE``; off unless asked for, so tests and scripts
+    that make their own cache never touch it), an NLP with the exact Hessian is taken from the
+    compiled-NLP cache when a checked library exists (``loaded``), else built symbolically and, if
+    ``VAD_COMPILE`` asks for it, compiled for later processes (``vadcli.optim.collocation.compiled``;
+    ``VAD_NO_COMPILE=1`` turns all of it off).
+    """
 
     solvers: dict[NLPKey, IpoptSolver] = field(default_factory=dict)
     builds: int = 0
     build_time_s: float = 0.0
+    compiled: bool = False
+    loaded: int = 0
+    """Solvers built on compiled functions from the cache (counted in ``builds`` too)."""
 
     def get(
         self,
@@ -56,22 +66,35 @@ class NLPCache:
         solver = self.solvers.get(key)
         if solver is None:
             start = time.perf_counter()
-            transcription = Transcription(
-                robot, steps, architecture, options.lifting, exact_hessian=options.hessian == "exact"
-            )
-            solver = IpoptSolver(transcription, options, stage)
+            exact = stage == "base" or options.hessian == "exact"
+            transcription = Transcription(robot, steps, architecture, options.lifting, exact_hessian=exact)
+            entry = None
+            if self.compiled and exact:
+                from vadcli.optim.collocation import compiled
+
+                entry = (
+                    compiled.entry(robot, steps, architecture, options.lifting) if compiled.active() else None
+                )
+            functions = None
+            if entry is not None:
+                functions = compiled.load(entry, transcription)
+            solver = IpoptSolver(transcription, options, stage, functions)
             self.solvers[key] = solver
             self.builds += 1
+            self.loaded += functions is not None
             self.build_time_s += time.perf_counter() - start
+            if entry is not None and functions is None:
+                compiled.schedule(entry)
         return solver
 
     def clear(self) -> None:
         self.solvers.clear()
         self.builds = 0
+        self.loaded = 0
         self.build_time_s = 0.0
 
 
-DEFAULT_CACHE = NLPCache()
+DEFAULT_CACHE = NLPCache(compiled=True)
 """The process-wide cache ``plan_collocation`` uses unless given another."""
 
 

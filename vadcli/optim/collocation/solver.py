@@ -158,12 +158,33 @@ class Solved:
 class IpoptSolver:
     """IPOPT built on one transcription for one stage, with that stage's options."""
 
-    def __init__(self, transcription: Transcription, options: CollocationOptions, stage: Stage) -> None:
+    def __init__(
+        self,
+        transcription: Transcription,
+        options: CollocationOptions,
+        stage: Stage,
+        compiled: Mapping[str, ca.Function] | None = None,
+    ) -> None:
+        """IPOPT on the transcription's symbolic NLP, or on ``compiled`` functions (``compiled.FUNCTIONS``
+        loaded from a library of the same NLP: IPOPT then calls no CasADi virtual machine)."""
         self.transcription = transcription
         self.stage = stage
+        self.compiled = compiled is not None
         ipopt_options = _ipopt_options(options, stage)
-        ipopt_options.update(transcription.derivatives)
-        self.solver = ca.nlpsol(f"{stage}_{transcription.steps}", "ipopt", transcription.nlp, ipopt_options)
+        name = f"{stage}_{transcription.steps}"
+        if compiled is None:
+            ipopt_options.update(transcription.derivatives)
+            self.solver = ca.nlpsol(name, "ipopt", transcription.nlp, ipopt_options)
+            return
+        x = ca.MX.sym("x", transcription.n_decision)
+        p = ca.MX.sym("p", transcription.nlp["p"].sparsity())
+        nlp = ca.Function(
+            "nlp", [x, p], [compiled["nlp_f"](x, p), compiled["nlp_g"](x, p)], ["x", "p"], ["f", "g"]
+        )
+        ipopt_options.update(
+            grad_f=compiled["nlp_grad_f"], jac_g=compiled["nlp_jac_g"], hess_lag=compiled["nlp_hess_l"]
+        )
+        self.solver = ca.nlpsol(name, "ipopt", nlp, ipopt_options)
 
     def solve(
         self,

@@ -300,7 +300,7 @@ class Transcription:
         self.n_constraints = int(g.numel())
         self.n_equalities = int(sum(int(b.numel()) for b in equalities))
         self.n_lifted = 2 * width
-        self.derivatives: dict[str, ca.Function] = {}
+        self._derivative_inputs: tuple[_Pieces, Any, tuple[Any, ...], bool] | None = None
         if self.lifting == "pool":
             assert architecture is not None
             pieces = _Pieces(
@@ -316,19 +316,19 @@ class Transcription:
             n_dynamics = int(equalities[0].numel())
             n_task = size.task + 1 + TARGET_SIZE
             n_weights = int(weights.numel())
-            blocks, assemble = _pool_derivatives(
-                robot, architecture, steps, size.states, n_weights, self.n_decision
+            self._derivative_inputs = (
+                pieces,
+                functools.partial(
+                    _Pool,
+                    steps=steps,
+                    n_states=size.states,
+                    multipliers=slice(n_dynamics, n_dynamics + 2 * width),
+                    weights=slice(n_task, n_task + n_weights),
+                    shift=slice(n_task + n_weights, n_task + n_weights + width),
+                ),
+                (robot, architecture, steps, size.states, n_weights, self.n_decision),
+                exact_hessian,
             )
-            pool = _Pool(
-                blocks=blocks,
-                assemble=assemble,
-                steps=steps,
-                n_states=size.states,
-                multipliers=slice(n_dynamics, n_dynamics + 2 * width),
-                weights=slice(n_task, n_task + n_weights),
-                shift=slice(n_task + n_weights, n_task + n_weights + width),
-            )
-            self.derivatives = _jacobian_and_hessian(pieces, pool, exact_hessian)
         self.nlp = {"x": decision, "p": parameters, "f": objective, "g": g}
         self.lbg = np.concatenate(
             [np.zeros(self.n_equalities), np.full(self.n_constraints - self.n_equalities, -np.inf)]
@@ -344,6 +344,16 @@ class Transcription:
         self.state_low = np.asarray(robot.state_low, dtype=np.float64)
         self.state_high = np.asarray(robot.state_high, dtype=np.float64)
         self.control_bound = float(robot.control_bound)
+
+    @functools.cached_property
+    def derivatives(self) -> dict[str, ca.Function]:
+        """The hand-assembled ``jac_g`` (and ``hess_lag``) of the lifted style NLP, built on first use
+        (a solver on compiled functions never needs them); empty otherwise."""
+        if self._derivative_inputs is None:
+            return {}
+        pieces, pool, pool_inputs, exact_hessian = self._derivative_inputs
+        blocks, assemble = _pool_derivatives(*pool_inputs)
+        return _jacobian_and_hessian(pieces, pool(blocks=blocks, assemble=assemble), exact_hessian)
 
     @functools.cached_property
     def evaluate(self) -> ca.Function:
