@@ -21,7 +21,7 @@ from vadcli.model.style_net import Architecture, StyleNet, StyleTerm
 from vadcli.optim.collocation import CollocationOptions, NLPCache, plan_collocation
 from vadcli.optim.collocation import solver as solver_module
 from vadcli.optim.collocation.solver import IpoptSolver
-from vadcli.types import Trajectory
+from vadcli.types import Task, Trajectory
 
 ROBOT = Cassie(CassieParameters(phases=2))
 """12 intervals for every task: a small NLP, quick to build."""
@@ -138,3 +138,44 @@ def test_casadi_serialisation_round_trips_a_built_solver() -> None:
     built, reloaded = solver.solver(**arguments), loaded(**arguments)
     assert np.array_equal(np.asarray(built["x"]), np.asarray(reloaded["x"]))
     assert loaded.stats()["return_status"] == "Solve_Succeeded"
+
+
+def _scaled_task(scale: float) -> Task:
+    """A sampled task with its goal and cones pulled towards the start: a shorter walk, a smaller grid."""
+    task = Cassie(CassieParameters()).sample_task(np.random.default_rng(0))
+    params = dict(task.params)
+    params["goal"] = [g * scale for g in params["goal"]]
+    params["cones"] = [[c * scale for c in cone] for cone in params["cones"]]
+    return Task(robot="cassie", params=params, seed=None)
+
+
+def test_a_batch_split_over_forked_processes_is_the_one_process_batch_bit_for_bit() -> None:
+    robot = Cassie(CassieParameters())
+    tasks = [_scaled_task(0.1), _scaled_task(0.2), _scaled_task(0.1)]
+    assert [robot.intervals(t) for t in tasks] == [30, 36, 30]  # two grids: two children
+    styles = _styles(3)
+    options = CollocationOptions()
+    here = plan_collocation(robot, tasks, styles, options, cache=NLPCache(), processes=1)
+    seen: list[tuple[int, int]] = []
+    split = plan_collocation(
+        robot, tasks, styles, options, processes=2, progress=lambda done, total: seen.append((done, total))
+    )
+    assert _outputs(split) == _outputs(here)
+    assert [t.task for t in split] == tasks
+    assert seen[-1] == (3, 3) and len(seen) == 2  # one report per child, the parent counts
+
+
+def test_only_a_cold_batch_of_several_grids_outside_a_daemon_is_split(monkeypatch) -> None:
+    from vadcli.optim.collocation import plan as plan_module
+
+    robot = Cassie(CassieParameters())
+    tasks = [_scaled_task(0.1), _scaled_task(0.2)]
+    monkeypatch.setattr(plan_module.os, "sched_getaffinity", lambda _: {0, 1, 2, 3})
+    assert plan_module.parallel_processes(robot, tasks, None) == 2
+    assert plan_module.parallel_processes(robot, tasks[:1] * 2, None) == 1  # one grid
+    assert plan_module.parallel_processes(robot, tasks, NLPCache()) == 1  # a cache of the caller's own
+    monkeypatch.setenv("VAD_PROCESSES", "1")
+    assert plan_module.parallel_processes(robot, tasks, None) == 1
+    monkeypatch.delenv("VAD_PROCESSES")
+    monkeypatch.setattr(plan_module.os, "sched_getaffinity", lambda _: {0})
+    assert plan_module.parallel_processes(robot, tasks, None) == 1  # one core

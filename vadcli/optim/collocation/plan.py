@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import math
+import multiprocessing
+import os
 import time
 from collections.abc import Callable, Hashable
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
 from typing import Any, NamedTuple
 
@@ -106,6 +109,7 @@ def plan_collocation(
     *,
     progress: Callable[[int, int], None] | None = None,
     cache: NLPCache | None = None,
+    processes: int | None = None,
 ) -> list[Trajectory]:
     """Optimise one trajectory per (task, style): base solve, then (if a style is given) style solve.
 
@@ -113,10 +117,100 @@ def plan_collocation(
     base record as a dict (its ``style_cost`` scored under the query's style); ``target`` is the
     style's target VAD (kind "vad"); ``meta["alpha"]`` the style's alpha. Base solutions are shared
     between queries with the same task.
+
+    ``processes`` (None: decide): a cold batch, the process-wide cache still empty, is split by grid
+    size over forked processes, one core each (``parallel_processes``). Every NLP and every solve is
+    the one the single process would make, so the trajectories are the same bit for bit; only the
+    builds are lost with the children (the next call in this process builds again).
     """
     if len(tasks) != len(styles):
         raise InvalidInputError(f"got {len(tasks)} tasks but {len(styles)} styles; they must pair up")
-    cache = DEFAULT_CACHE if cache is None else cache
+    workers = parallel_processes(robot, tasks, cache) if processes is None else processes
+    if workers > 1:
+        return _plan_in_processes(robot, tasks, styles, options, workers, progress)
+    return _plan_here(robot, tasks, styles, options, progress, DEFAULT_CACHE if cache is None else cache)
+
+
+def parallel_processes(robot: CollocationRobot, tasks: list[Task], cache: NLPCache | None) -> int:
+    """How many forked processes a batch is split over: 1 (plan here) unless the batch has at least
+    two grid sizes, the process-wide cache is cold (a cold ``vad query`` or ``vad say``; a
+    long-running process keeps its builds instead), this is not a daemonic worker (they may not
+    fork) and the machine has more than one core free to this process. ``VAD_PROCESSES=1`` turns it
+    off."""
+    if cache is not None and cache is not DEFAULT_CACHE:
+        return 1
+    if DEFAULT_CACHE.solvers or "fork" not in multiprocessing.get_all_start_methods():
+        return 1
+    if multiprocessing.current_process().daemon:
+        return 1
+    limit = os.environ.get("VAD_PROCESSES", "")
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    if limit.strip().isdigit():
+        cores = min(cores, int(limit))
+    grids = {robot.intervals(task) for task in tasks}
+    return max(1, min(cores, len(grids)))
+
+
+def _plan_in_processes(
+    robot: CollocationRobot,
+    tasks: list[Task],
+    styles: list[StyleTerm | None],
+    options: CollocationOptions,
+    workers: int,
+    progress: Callable[[int, int], None] | None,
+) -> list[Trajectory]:
+    """The batch split by grid size into ``workers`` groups of about equal solves (the largest grid
+    first to the emptiest group), each planned by ``_plan_here`` in a forked child with its own cache;
+    results come back in the order of ``tasks``."""
+    by_grid: dict[int, list[int]] = {}
+    for index, task in enumerate(tasks):
+        robot.validate_task(task)
+        by_grid.setdefault(robot.intervals(task), []).append(index)
+    groups: list[list[int]] = [[] for _ in range(workers)]
+    for _, indices in sorted(by_grid.items(), key=lambda item: (-len(item[1]), -item[0])):
+        min(groups, key=len).extend(indices)
+    groups = [sorted(group) for group in groups if group]
+    out: list[Trajectory | None] = [None] * len(tasks)
+    done = 0
+    global _FORKED_BATCH
+    _FORKED_BATCH = (robot, tasks, styles, options)  # the children inherit it: nothing to pickle in
+    try:
+        context = multiprocessing.get_context("fork")
+        with ProcessPoolExecutor(max_workers=len(groups), mp_context=context) as pool:
+            futures = {pool.submit(_plan_group, group): group for group in groups}
+            for future in as_completed(futures):
+                group = futures[future]
+                for index, trajectory in zip(group, future.result(), strict=True):
+                    out[index] = trajectory
+                done += len(group)
+                if progress is not None:
+                    progress(done, len(tasks))
+    finally:
+        _FORKED_BATCH = None
+    return [trajectory for trajectory in out if trajectory is not None]
+
+
+_FORKED_BATCH: tuple[CollocationRobot, list[Task], list[StyleTerm | None], CollocationOptions] | None = None
+"""The batch being split, set by the parent just before it forks its children."""
+
+
+def _plan_group(group: list[int]) -> list[Trajectory]:
+    """A forked child's share of the batch: its own cache (compiled NLPs as the process-wide one
+    would), no progress (the parent reports)."""
+    assert _FORKED_BATCH is not None, "only a child forked by _plan_in_processes plans a group"
+    robot, tasks, styles, options = _FORKED_BATCH
+    chosen_tasks = [tasks[i] for i in group]
+    return _plan_here(robot, chosen_tasks, [styles[i] for i in group], options, None, NLPCache(compiled=True))
+
+
+def _plan_here(
+    robot: CollocationRobot,
+    tasks: list[Task],
+    styles: list[StyleTerm | None],
+    options: CollocationOptions,
+    progress: Callable[[int, int], None] | None,
+    cache: NLPCache,
+) -> list[Trajectory]:
     feature_count = len(robot.spec.feature_names)
     no_target = np.zeros(TARGET_SIZE)
     bases: dict[str, Solved] = {}
