@@ -407,6 +407,9 @@ def main() -> None:
     )
     if args.only in (None, "cli"):
         bench_optional(console, "benchmarks.bench_cli", args.repeats)
+        from benchmarks import bench_cli
+
+        bench_cli.run(args.repeats, console, cases=bench_cli.COMMANDS)
     if args.only in (None, "labeller"):
         bench_optional(console, "benchmarks.bench_labeller", args.repeats)
     if args.only in (None, "vacuumbot"):
