@@ -7,7 +7,7 @@ DEV_STAMP := $(VENV)/.installed-dev
 
 .PHONY: install demo test test-all lint format bench default-models clean browser
 
-$(STAMP): pyproject.toml setup.py requirements.lock robots/vacuumbot/_rollout.c
+$(STAMP): pyproject.toml setup.py requirements.lock robots/vacuumbot/_rollout.c vadcli/model/_train.c
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q -r requirements.lock
@@ -38,12 +38,16 @@ browser:
 	  fi; \
 	fi
 
-# Under CI (CI=true) the slow end-to-end tests run too; locally `make test` stays fast.
+# Under CI (CI=true) the slow end-to-end tests run too; locally `make test` stays fast. The suite runs
+# on every core (pytest-xdist, one test file per worker at a time), each worker's numpy and torch on
+# one thread so that workers do not fight over the cores.
+TEST_ENV := OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
+TEST_WORKERS ?= auto
 test: $(DEV_STAMP) browser
-	$(BIN)/python -m pytest -q $(if $(CI),-m "",)
+	$(TEST_ENV) $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile $(if $(CI),-m "",)
 
 test-all: $(DEV_STAMP) browser
-	$(BIN)/python -m pytest -q -m ""
+	$(TEST_ENV) $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile -m ""
 
 lint: $(DEV_STAMP)
 	$(BIN)/ruff check vadcli robots lexicon tests benchmarks setup.py

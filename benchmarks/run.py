@@ -418,6 +418,7 @@ def main() -> None:
         bench_vacuumbot(args.repeats, console, args.pymunk_batches)
     if args.only in (None, "training"):
         bench_training(args.repeats, console)
+        bench_optional(console, "benchmarks.bench_training", args.repeats)
     if args.only in (None, "cassie"):
         bench_optional(console, "benchmarks.bench_cassie", args.repeats)
     if args.only in (None, "language"):

@@ -74,6 +74,12 @@ class TorchGenerator:
     def uniform_(self, shape: tuple[int, ...], low: float, high: float) -> np.ndarray:
         """``torch.empty(shape, dtype=float64).uniform_(low, high, generator=self)``."""
         count = math.prod(shape)
+        if low == -high:
+            # u * (high - low) + low rounded once is (2^53 u - 2^52) * (high - low) * 2^-53: the
+            # integer is exact, so is the power of two, and one product rounds (nn.Linear's case).
+            bits = (self.random64(count) & _MASK_53).astype(np.int64) - (1 << 52)
+            symmetric: np.ndarray = (bits.astype(np.float64) * (high - low) * 2.0**-53).reshape(shape)
+            return symmetric
         span, offset = Fraction(high - low), Fraction(low)
         values = [float(Fraction(x) * span + offset) for x in self.uniform(count).tolist()]
         return np.array(values, dtype=np.float64).reshape(shape)

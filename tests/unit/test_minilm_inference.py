@@ -82,8 +82,9 @@ def test_numpy_predicts_what_transformers_predicts(
     given = EDGE_CASES if texts == "edge" else _emobank_test()
     if texts == "emobank-sample":
         given = given[::8]  # every eighth of EmoBank test (125 texts); all 1,000 run in CI
-    # padded batches (all of ``given``), and single texts (no mask; the first 100, for time)
-    for batch_size, subset in ((32, given), (1, given[:100])):
+    # padded batches (all of ``given``), and single texts (no mask; the first 100, 25 of the sample)
+    singles = given[:25] if texts == "emobank-sample" else given[:100]
+    for batch_size, subset in ((32, given), (1, singles)):
         ours = plain.predict_z(subset, batch_size=batch_size)
         theirs = reference.predict_z(subset, batch_size=batch_size)
         assert np.abs(ours - theirs).max() <= 1e-5

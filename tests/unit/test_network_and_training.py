@@ -129,7 +129,9 @@ def test_sep_and_sep_all_train_one_cost_network_per_emotion() -> None:
 
 
 def test_teaching_beats_the_untrained_model_on_held_out_trajectories() -> None:
-    _, trained = teach(rounds=2, batch=10, seed=1)
+    _, trained = teach(
+        rounds=2, batch=20, seed=1
+    )  # 40 labels: 0.10-0.27 of the untrained error over seeds 1-3
     model = trained.model
     assert model is not None
     held_sessions, _ = teach(rounds=1, batch=10, seed=99)

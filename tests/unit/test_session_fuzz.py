@@ -11,6 +11,7 @@ are read in a child process that reports a verdict per file, so a segfault is a 
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -28,8 +29,10 @@ from vadcli.errors import SessionFileError
 from vadcli.planning import PlanSettings
 from vadcli.session import read_session, write_session
 
+# Under CI every mutation family gets 250 draws; a local `make test` takes the first 80 of the same
+# derandomised sequence (the structural fuzz is the suite's longest unit test).
 FUZZ = settings(
-    max_examples=250,
+    max_examples=250 if os.environ.get("CI") else 80,
     deadline=None,
     derandomize=True,
     suppress_health_check=[HealthCheck.function_scoped_fixture],

@@ -5,12 +5,23 @@ evaluation emotion, trained on cost labels c = mean_d (l_d - e_d)^2; SEP sees on
 for that emotion, SEP-ALL every query). Full batch Adam; an iteration cap and a convergence test, never
 a wall-clock cap, so results do not depend on the machine's load.
 
+Two back ends train (``backend``): ``"compiled"``, the C kernel of ``vadcli.model.native_train``
+(the default wherever it was built; this module and batched.py then import no torch), and ``"torch"``
+(autograd and Adam in torch, the reference). They compute the same losses, gradients (to 1e-15),
+convergence rule, caps and Adam steps, summed in another order. Full-batch Adam at a rate of 1e-2 is
+chaotic once the loss oscillates (two torch runs that differ only in summation order drift apart as
+fast), so on realistic data the back ends' networks can stop at another check, with another final loss
+of similar size: the models are equally good, not equal. The compiled back end trains a network
+alone or batched with the same arithmetic, bit for bit.
+
 ``ensemble`` K > 1 (ours) trains K members from K seeded initialisations, member 0 on every label and
 the others on bootstrap resamples (``bootstrap``, drawn from ``stream(seed, "bootstrap", k)``); they are
 stored as networks ``vad`` (the one that plans), ``vad.1`` ... ``vad.K-1`` and give the spread of
 ``vadcli.model.records.predict_with_spread``. SEP / SEP-ALL's networks and an ensemble's members train
 as one batched problem (``vadcli.model.batched``; ``batched=False`` trains them one after another).
-``ours`` with K = 1 and no prior trains exactly as it always did (the same weights, bit for bit).
+With the torch back end, ``ours`` with K = 1 and no prior trains exactly as it always did (the same
+weights, bit for bit). Initial weights are torch's ``nn.Linear`` initialisation under
+``torch.manual_seed``, reproduced in numpy (``seeded_weights``, held equal to torch by a test).
 
 A ``prior`` (a model trained on other people's labels) starts every member from the prior's weights
 instead of a seeded initialisation; ``adapt`` says how: ``finetune`` trains all weights with a pull
@@ -25,17 +36,21 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 
 from vadcli.console import NULL_REPORTER, Reporter
 from vadcli.errors import InvalidInputError, InvalidOptionError, PreconditionError
+from vadcli.model import native_train
+from vadcli.model.network import Architecture
 from vadcli.model.records import METHODS, default_architecture, ensemble_members, member_name
-from vadcli.model.style_net import Architecture, StyleNet, pad_features
 from vadcli.registry import load_robot
 from vadcli.seeding import child_seed, stream
 from vadcli.session.model import ModelRecord, Session, merge_sessions
+
+if TYPE_CHECKING:
+    from vadcli.model.style_net import StyleNet
 
 MAX_ENSEMBLE = 32
 """The most members of an ensemble (a session file holds at most 64 networks)."""
@@ -65,6 +80,8 @@ class TrainOptions:
     prior_weight: float = 0.1
     """With a prior and ``adapt="finetune"``: weight of sum (theta - theta_prior)^2. 0.1 and finetune
     gave the lowest held-out error of the settings tried with 10 personal labels (docs/results.md)."""
+    backend: str = native_train.DEFAULT_BACKEND
+    """``"compiled"`` (the C trainer, the default where it was built) or ``"torch"`` (the reference)."""
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -83,6 +100,14 @@ class TrainOptions:
             raise InvalidOptionError(f"--adapt must be one of {', '.join(ADAPT_MODES)}, got {self.adapt!r}")
         if not (self.prior_weight >= 0 and math.isfinite(self.prior_weight)):
             raise InvalidOptionError(f"--prior-weight must be non-negative, got {self.prior_weight}")
+        if self.backend not in native_train.BACKENDS:
+            choices = ", ".join(native_train.BACKENDS)
+            raise InvalidOptionError(f"the training back end must be one of {choices}, got {self.backend!r}")
+        if self.backend == "compiled" and not native_train.available():
+            raise InvalidOptionError(
+                "the compiled trainer was not built (vadcli/model/_train.c, needs a C compiler at install); "
+                "train with the torch back end"
+            )
 
 
 @dataclass(frozen=True)
@@ -102,9 +127,13 @@ def fit_network(
     *,
     progress: object | None = None,
 ) -> FitResult:
-    """Full-batch Adam on MSE (kind "vad": targets (N, 3)) or cost regression (kind "cost": (N,)).
-    ``progress`` (a ``ProgressTask``) advances by one per iteration run; the caller settles the bar
-    when training converges before the cap."""
+    """Full-batch Adam in torch on MSE (kind "vad": targets (N, 3)) or cost regression (kind "cost":
+    (N,)). ``progress`` (a ``ProgressTask``) advances by one per iteration run; the caller settles the
+    bar when training converges before the cap."""
+    import torch
+
+    from vadcli.model.style_net import pad_features
+
     batch, mask = pad_features(features)
     y = torch.as_tensor(targets, dtype=torch.float64)
     optimiser = torch.optim.Adam(net.parameters(), lr=options.learning_rate)
@@ -262,12 +291,17 @@ def initial_weights(
     if prior is not None:
         members = ensemble_members(prior)
         return [{k: v.copy() for k, v in members[i % len(members)].items()} for i in range(len(jobs))]
-    out = []
-    for index in range(len(jobs)):
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(child_seed(options.seed, "network-init", index))
-            out.append(StyleNet(architecture).weights())
-    return out
+    return [
+        seeded_weights(architecture, child_seed(options.seed, "network-init", index))
+        for index in range(len(jobs))
+    ]
+
+
+def seeded_weights(architecture: Architecture, seed: int) -> dict[str, np.ndarray]:
+    """The weights ``StyleNet(architecture)`` draws after ``torch.manual_seed(seed)``, without torch."""
+    from vadcli.model.records import initial_weights
+
+    return initial_weights(architecture, seed)
 
 
 def _train_one_by_one(
@@ -289,15 +323,18 @@ def _train_one_by_one(
     description = f"training ({options.method}, {len(features)} labels; at most {cap} iterations per network)"
     with report.progress(description, total=total_iterations) as bar:
         for (name, chosen, data_targets), weights in zip(jobs, initial, strict=True):
-            with torch.random.fork_rng(devices=[]):  # building a net draws an init: keep the global stream
-                net = StyleNet.from_weights(architecture, weights)
             if len(chosen) == 0:
-                networks[name] = net.weights()
+                networks[name] = {k: np.array(v, dtype=np.float64) for k, v in weights.items()}
                 per_network[name] = {"labels": 0, "iterations": 0}
                 total_iterations -= cap
                 bar.update(done if total_iterations else 1, total=max(total_iterations, 1))
                 continue
-            result = fit_network(net, [features[i] for i in chosen], data_targets, options, progress=bar)
+            if options.backend == "compiled":
+                result = _fit_compiled(architecture, weights, features, chosen, data_targets, options, bar)
+            else:
+                result = _fit_torch(
+                    architecture, weights, [features[i] for i in chosen], data_targets, options, bar
+                )
             done += result.iterations
             if result.iterations < cap:
                 total_iterations -= cap - result.iterations
@@ -315,6 +352,56 @@ def _train_one_by_one(
                 seconds=result.seconds,
             )
     return networks, per_network
+
+
+def _fit_torch(
+    architecture: Architecture,
+    weights: dict[str, np.ndarray],
+    features: list[np.ndarray],
+    targets: np.ndarray,
+    options: TrainOptions,
+    progress: object,
+) -> FitResult:
+    import torch
+
+    from vadcli.model.style_net import StyleNet
+
+    with torch.random.fork_rng(devices=[]):  # building a net draws an init: keep the global stream
+        net = StyleNet.from_weights(architecture, weights)
+    return fit_network(net, features, targets, options, progress=progress)
+
+
+def _fit_compiled(
+    architecture: Architecture,
+    weights: dict[str, np.ndarray],
+    features: list[np.ndarray],
+    chosen: list[int],
+    targets: np.ndarray,
+    options: TrainOptions,
+    progress: object,
+) -> FitResult:
+    """One network in the compiled trainer, as one member of a batched problem (the same arithmetic
+    as when it trains batched with others): every label in the batch, weighted by how often
+    ``chosen`` names it."""
+    from vadcli.model.batched import FitSettings, fit_stacked
+
+    sample_weights = np.zeros((1, len(features)))
+    np.add.at(sample_weights[0], chosen, 1.0)
+    stacked_targets = np.zeros((1, len(features), *targets.shape[1:]))
+    stacked_targets[0, chosen] = targets
+    settings = FitSettings(
+        iterations=options.iterations,
+        learning_rate=options.learning_rate,
+        l1=options.l1,
+        check_every=options.check_every,
+        tolerance=options.tolerance,
+        backend="compiled",
+    )
+    fits, seconds = fit_stacked(
+        architecture, [weights], features, stacked_targets, sample_weights, settings, progress=progress
+    )
+    fit = fits[0]
+    return FitResult(fit.weights, fit.iterations, fit.final_loss, fit.data_loss, seconds)
 
 
 def _network_summary(
@@ -386,6 +473,7 @@ def _train_batched(
         tolerance=options.tolerance,
         anchor=anchor,
         trainable=trainable,
+        backend=options.backend,
     )
     cap = options.iterations
     description = (

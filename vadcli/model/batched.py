@@ -13,6 +13,12 @@ a member that has converged can be frozen while the others go on). Each member h
 convergence test (stop when its loss fell by less than ``tolerance`` over ``check_every`` iterations)
 and its own iteration count; the iteration cap is shared. Results differ from training each network
 alone only by floating-point rounding (a batched matrix product sums in another order).
+
+Two back ends train the same problem: ``"compiled"`` (``vadcli.model.native_train``, the C kernel
+``_train.c``: forward and backward by hand, the default wherever it was built) and ``"torch"`` (the
+stacked einsum forward, autograd and ``StackedAdam`` below; torch is imported only for it). They agree
+to rounding: the same loss, convergence rule, iteration caps and Adam arithmetic, summed in another
+order.
 """
 
 from __future__ import annotations
@@ -21,11 +27,15 @@ import math
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 
-from vadcli.model.style_net import Architecture, pad_features
+from vadcli.model import native_train
+from vadcli.model.network import Architecture, pad_arrays
+
+if TYPE_CHECKING:
+    import torch
 
 WEIGHT_MATRICES = ("waypoint.weight", "hidden.weight", "head.weight")
 """The parameters the L1 penalty covers (not the biases)."""
@@ -44,6 +54,8 @@ class FitSettings:
     """Weight of sum (theta - theta_anchor)^2 per member (0: no pull towards the anchor weights)."""
     trainable: tuple[str, ...] | None = None
     """Parameter names to train (None: all); the others keep their initial values."""
+    backend: str = native_train.DEFAULT_BACKEND
+    """``"compiled"`` (the C kernel) or ``"torch"``."""
 
 
 @dataclass(frozen=True)
@@ -60,6 +72,8 @@ class MemberFit:
 
 def stack(architecture: Architecture, members: Sequence[Mapping[str, np.ndarray]]) -> dict[str, torch.Tensor]:
     """Parameter name -> (M, ...) float64 tensor."""
+    import torch
+
     return {
         name: torch.as_tensor(np.stack([np.asarray(m[name], dtype=np.float64) for m in members]))
         for name in architecture.parameter_shapes()
@@ -78,6 +92,8 @@ def stacked_forward(
 
     The same network as ``StyleNet.forward``, for every member at once.
     """
+    import torch
+
     shared = features.dim() == 3
     h = torch.einsum("btf,mhf->mbth" if shared else "mbtf,mhf->mbth", features, parameters["waypoint.weight"])
     h = torch.nn.functional.elu(h + parameters["waypoint.bias"][:, None, None, :])
@@ -99,6 +115,8 @@ def member_batches(
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """Each member's own trajectories, padded to the largest member's count: features (M, B', T, F),
     mask (M, B', T), targets (M, B', ...) and 0/1 weights (M, B') (padding rows weigh 0)."""
+    import torch
+
     members = len(sample_weights)
     chosen = [np.flatnonzero(row) for row in sample_weights]
     rows = max(len(c) for c in chosen)
@@ -122,6 +140,8 @@ class StackedAdam:
     member whose ``active`` flag is False keeps its values (its moments are no longer used)."""
 
     def __init__(self, parameters: Mapping[str, torch.Tensor], learning_rate: float) -> None:
+        import torch
+
         self.parameters = parameters
         self.learning_rate = learning_rate
         self.first = {name: torch.zeros_like(p) for name, p in parameters.items()}
@@ -129,6 +149,8 @@ class StackedAdam:
         self.steps = 0
 
     def step(self, active: torch.Tensor, names: Sequence[str]) -> None:
+        import torch
+
         self.steps += 1
         beta1, beta2, eps = 0.9, 0.999, 1e-8
         correction1 = 1 - beta1**self.steps
@@ -162,17 +184,103 @@ def fit_stacked(
 
     ``initial``: M weight dicts. ``features``: the B trajectories all members draw from.
     ``targets``: (M, B, 3) labels (kind "vad") or (M, B) cost labels (kind "cost").
-    ``sample_weights``: (M, B), 1 where member m trains on trajectory b (each row has a 1).
-    ``anchor``: M weight dicts the ``settings.anchor`` penalty pulls towards (a prior model).
-    ``progress`` advances by one per batched iteration.
+    ``sample_weights``: (M, B), how often member m counts trajectory b (0: not at all; each row has
+    data). ``anchor``: M weight dicts the ``settings.anchor`` penalty pulls towards (a prior model).
+    ``progress`` advances by one per batched iteration (the compiled back end: a check's worth at a time).
     """
     members = len(initial)
     weights_np = np.asarray(sample_weights, dtype=np.float64)
     if weights_np.shape != (members, len(features)) or not np.all(weights_np.sum(1) > 0):
         raise ValueError("sample_weights must be (members, trajectories) with data for every member")
     targets_np = np.asarray(targets, dtype=np.float64)
+    if settings.backend == "compiled":
+        return _fit_compiled(
+            architecture, initial, features, targets_np, weights_np, settings, anchor, progress
+        )
+    if settings.backend != "torch":
+        raise ValueError(f"unknown training back end {settings.backend!r}")
+    return _fit_torch(architecture, initial, features, targets_np, weights_np, settings, anchor, progress)
+
+
+def _member_fits(
+    weights: Sequence[dict[str, np.ndarray]],
+    iterations: np.ndarray,
+    final: np.ndarray,
+    data_final: np.ndarray,
+    cap: int,
+) -> list[MemberFit]:
+    return [
+        MemberFit(
+            weights=weights[m],
+            iterations=int(iterations[m]),
+            final_loss=float(final[m]),
+            data_loss=float(data_final[m]),
+            converged=int(iterations[m]) < cap,
+        )
+        for m in range(len(weights))
+    ]
+
+
+def _fit_compiled(
+    architecture: Architecture,
+    initial: Sequence[Mapping[str, np.ndarray]],
+    features: list[np.ndarray],
+    targets: np.ndarray,
+    sample_weights: np.ndarray,
+    settings: FitSettings,
+    anchor: Sequence[Mapping[str, np.ndarray]] | None,
+    progress: object | None,
+) -> tuple[list[MemberFit], float]:
+    """``fit_stacked`` in the C kernel: every member on the one padded batch, skipping the
+    trajectories its weights leave out, run a check's worth of iterations per call."""
+    start = time.perf_counter()
+    padded, mask = pad_arrays(features)
+    batch = native_train.Batch.of(padded, mask, sample_weights, targets)
+    state = native_train.FitState.start(native_train.flatten(architecture, initial))
+    pull = settings.anchor if anchor is not None else 0.0
+    anchors = native_train.flatten(architecture, anchor) if anchor is not None and pull > 0 else None
+    cap, reached = settings.iterations, 0
+    while reached < cap and state.active.any():
+        native_train.fit_until(
+            architecture,
+            state,
+            batch,
+            until=min(cap, reached + settings.check_every),
+            cap=cap,
+            learning_rate=settings.learning_rate,
+            l1=settings.l1,
+            check_every=settings.check_every,
+            tolerance=settings.tolerance,
+            anchor=anchors,
+            pull=pull if anchors is not None else 0.0,
+            trainable=settings.trainable,
+        )
+        now = int(state.iterations.max())
+        if progress is not None and now > reached:
+            progress.advance(now - reached)  # type: ignore[attr-defined]
+        reached = min(cap, reached + settings.check_every)
+    weights = [native_train.unflatten(architecture, row) for row in state.params]
+    fits = _member_fits(weights, state.iterations, state.loss, state.data, cap)
+    return fits, time.perf_counter() - start
+
+
+def _fit_torch(
+    architecture: Architecture,
+    initial: Sequence[Mapping[str, np.ndarray]],
+    features: list[np.ndarray],
+    targets_np: np.ndarray,
+    weights_np: np.ndarray,
+    settings: FitSettings,
+    anchor: Sequence[Mapping[str, np.ndarray]] | None,
+    progress: object | None,
+) -> tuple[list[MemberFit], float]:
+    """``fit_stacked`` in torch: stacked einsum forward, autograd and ``StackedAdam``."""
+    import torch
+
+    members = len(initial)
     if np.all(weights_np == weights_np[:1]):  # every member on the same trajectories: one batch
-        batch, mask = pad_features(features)
+        padded, padded_mask = pad_arrays(features)
+        batch, mask = torch.as_tensor(padded), torch.as_tensor(padded_mask)
         y, w = torch.as_tensor(targets_np), torch.as_tensor(weights_np)
     else:  # SEP: each member on its own emotion's queries, no work on the others'
         batch, mask, y, w = member_batches(features, targets_np, weights_np)
@@ -231,14 +339,5 @@ def fit_stacked(
             if not bool(active.any()):
                 break
     seconds = time.perf_counter() - start
-    fits = [
-        MemberFit(
-            weights=unstack(parameters, m),
-            iterations=int(iterations[m]),
-            final_loss=float(final[m]),
-            data_loss=float(data_final[m]),
-            converged=int(iterations[m]) < settings.iterations,
-        )
-        for m in range(members)
-    ]
-    return fits, seconds
+    weights = [unstack(parameters, m) for m in range(members)]
+    return _member_fits(weights, iterations, final, data_final, settings.iterations), seconds

@@ -52,15 +52,24 @@ def default_architecture(robot: Robot, kind: str = "vad") -> Architecture:
 
 
 def untrained_model(robot: Robot, seed: int) -> ModelRecord:
-    """A randomly initialised network (PyTorch's default init, seeded): f_theta before any label.
-
-    The weights are those of ``torch.manual_seed(init_seed); StyleNet(architecture)``, bit for bit,
-    drawn without torch (``vadcli.torch_random``)."""
-    from vadcli.torch_random import TorchGenerator, linear_init
-
+    """A randomly initialised network (PyTorch's default init, seeded): f_theta before any label."""
     architecture = default_architecture(robot)
     generator_seed = child_seed(seed, "untrained-network")
-    generator = TorchGenerator(generator_seed)
+    return ModelRecord(
+        method="ours",
+        robot=robot.spec.name,
+        architecture=architecture.as_dict(),
+        networks={"vad": initial_weights(architecture, generator_seed)},
+        training={"labels": 0, "init_seed": generator_seed, "note": "untrained"},
+    )
+
+
+def initial_weights(architecture: Architecture, seed: int) -> dict[str, np.ndarray]:
+    """The weights of ``torch.manual_seed(seed); StyleNet(architecture)``, bit for bit, drawn without
+    torch (``vadcli.torch_random``): each layer's ``nn.Linear`` init, weight then bias, in order."""
+    from vadcli.torch_random import TorchGenerator, linear_init
+
+    generator = TorchGenerator(seed)
     layers = [
         ("waypoint", architecture.feature_dim, architecture.waypoint_hidden),
         ("hidden", 2 * architecture.waypoint_hidden, architecture.trajectory_hidden),
@@ -70,13 +79,7 @@ def untrained_model(robot: Robot, seed: int) -> ModelRecord:
     weights: dict[str, np.ndarray] = {}
     for name, inputs, outputs in layers:
         weights[f"{name}.weight"], weights[f"{name}.bias"] = linear_init(generator, inputs, outputs)
-    return ModelRecord(
-        method="ours",
-        robot=robot.spec.name,
-        architecture=architecture.as_dict(),
-        networks={"vad": weights},
-        training={"labels": 0, "init_seed": generator_seed, "note": "untrained"},
-    )
+    return weights
 
 
 def style_term(model: ModelRecord, target: VAD, alpha: float, emotion: str = "") -> StyleTerm:
