@@ -1,11 +1,16 @@
 """Load on `vad study serve`: many simulated participants (threads with httpx on 127.0.0.1, each answering
 as the robot's simulated human) finish a study at once against a real server process.
 
-Reports answer latency (median, p95, max, over every label and evaluation POST), the wait for each new
-round (from a round's last answer until its next motion is ready), lost and duplicated answers (checked
-in the participants' files afterwards), and the server's memory (RSS of the server and its workers).
+Reports answer latency (median, p95, max, over every label and evaluation POST), the wait for a new
+round (from a round's last answer until its next motion is ready; the first round, planned while the
+participant reads the consent, is reported apart), lost and duplicated answers (checked in the
+participants' files afterwards), the server's memory (RSS of the server and its workers), the load average,
+and where the background time went (queued, training, planning; from the dashboard's data).
 
-    .venv/bin/python -m benchmarks.study_load --participants 50 --queries 4
+A waiting participant asks ``/state?wait=1`` (the long poll the page uses), so the wait is measured to
+the moment the server knows the round is ready.
+
+    .venv/bin/python -m benchmarks.study_load --participants 50 --queries 4 --think 2
 """
 
 from __future__ import annotations
@@ -83,7 +88,7 @@ class SimulatedParticipant:
     """One participant over HTTP, answering as the robot's simulated human (it reads the motions from
     the study's files, as a person would see them on the canvas)."""
 
-    def __init__(self, base: str, folder: Path, think_s: float, seed: int) -> None:
+    def __init__(self, base: str, folder: Path, think_s: float, seed: int, motions: bool = False) -> None:
         import httpx
 
         self.http = httpx.Client(base_url=base, timeout=60, follow_redirects=False)
@@ -93,10 +98,27 @@ class SimulatedParticipant:
         self.rng = np.random.default_rng(seed)
         self.latencies: list[float] = []
         self.round_waits: list[float] = []
+        self.first_waits: list[float] = []
         self.acknowledged: list[tuple[str, str]] = []
         self.participant = ""
         self.error = ""
         self._sessions: dict[Path, Any] = {}
+        self.motions = motions
+        """Fetch each motion (and the next one) as the page does: its JSON and its sprite sheet."""
+        self._fetched: set[str] = set()
+
+    def fetch_motions(self, *uids: str | None) -> None:
+        for uid in uids:
+            if not self.motions or not uid:
+                continue
+            uid = uid.replace("-repeat", "")
+            if uid in self._fetched:
+                continue
+            for suffix in (".json", ".png"):
+                reply = self.http.get(f"{self.page}/motion/{uid}{suffix}")
+                if reply.status_code != 200:
+                    raise RuntimeError(f"motion {uid}{suffix}: {reply.status_code}")
+            self._fetched.add(uid)
 
     def post(self, path: str, body: dict[str, Any], *, timed: bool = False) -> dict[str, Any]:
         start = time.perf_counter()
@@ -151,15 +173,20 @@ class SimulatedParticipant:
         state = self.post("/practice", {})
         self.participant = self._participant_id()
         waited_since: float | None = None
+        first = True
         while state["stage"] != "done":
             if state["stage"] == "waiting":
                 waited_since = waited_since or time.perf_counter()
-                time.sleep(0.1)
-                state = self.http.get(self.page + "/state").json()
+                state = self.http.get(self.page + "/state", params={"wait": "1"}).json()
                 continue
             if waited_since is not None:
-                self.round_waits.append(time.perf_counter() - waited_since)
+                (self.first_waits if first else self.round_waits).append(time.perf_counter() - waited_since)
                 waited_since = None
+            first = False
+            if state["stage"] == "label":
+                self.fetch_motions(state["item"], state.get("next"))
+            elif state["stage"] == "evaluate":
+                self.fetch_motions(state["question"]["motion"], (state.get("next") or {}).get("motion"))
             self.think()
             if state["stage"] == "label":
                 item = state["item"]
@@ -231,6 +258,7 @@ def run_load(
     think_s: float = 0.0,
     workers: int = 2,
     folder: Path | None = None,
+    motions: bool = False,
 ) -> dict[str, Any]:
     from vadcli.study import config as study_config
 
@@ -247,9 +275,11 @@ def run_load(
     port = free_port()
     load_before = Path("/proc/loadavg").read_text().split()[:3]
     server = start_server(folder, port)
+    loads: list[float] = []
     try:
+        warm_up_s = wait_until_warm(folder, port)
         people = [
-            SimulatedParticipant(f"http://127.0.0.1:{port}", folder, think_s, seed)
+            SimulatedParticipant(f"http://127.0.0.1:{port}", folder, think_s, seed, motions)
             for seed in range(participants)
         ]
         threads = [threading.Thread(target=person.run) for person in people]
@@ -259,16 +289,21 @@ def run_load(
             thread.start()
         while any(thread.is_alive() for thread in threads):
             peak = max(peak, rss_mib(server.pid))
+            loads.append(float(Path("/proc/loadavg").read_text().split()[0]))
             time.sleep(0.5)
         elapsed = time.perf_counter() - start
         load_after = Path("/proc/loadavg").read_text().split()[:3]
+        jobs = background_jobs(folder, port)
     finally:
         server.terminate()
         server.wait(30)
     latencies = np.array([s for p in people for s in p.latencies]) * 1000.0
     waits = np.array([s for p in people for s in p.round_waits])
+    first_waits = np.array([s for p in people for s in p.first_waits])
     result = {
         "participants": participants,
+        "think_s": think_s,
+        "motions_fetched": motions,
         "finished": sum(1 for p in people if not p.error),
         "errors": [p.error for p in people if p.error][:5],
         "answers": int(latencies.size),
@@ -277,20 +312,96 @@ def run_load(
             "p95": float(np.percentile(latencies, 95)) if latencies.size else None,
             "max": float(latencies.max()) if latencies.size else None,
         },
-        "round_wait_s": {
-            "median": float(np.median(waits)) if waits.size else None,
-            "p95": float(np.percentile(waits, 95)) if waits.size else None,
-            "max": float(waits.max()) if waits.size else None,
-        },
+        "round_wait_s": summary(waits),
+        "first_round_wait_s": summary(first_waits),
         "seconds": elapsed,
+        "workers_warm_after_s": warm_up_s,
         "server_rss_peak_mib": peak,
         "loadavg_before": load_before,
         "loadavg_after": load_after,
+        "loadavg_during": {"mean": float(np.mean(loads)), "max": max(loads)} if loads else None,
+        "background_jobs": jobs,
         **check_files(folder, people),
     }
     if temporary is not None:
         temporary.cleanup()
     return result
+
+
+def summary(values: Any) -> dict[str, float | None]:
+    values = np.asarray(values, dtype=np.float64)
+    if not values.size:
+        return {"median": None, "p95": None, "max": None}
+    return {
+        "median": float(np.median(values)),
+        "p95": float(np.percentile(values, 95)),
+        "max": float(values.max()),
+    }
+
+
+def wait_until_warm(folder: Path, port: int, limit_s: float = 300.0) -> float:
+    """Seconds until the server's pool has warmed up (a study's server runs before people come)."""
+    import httpx
+
+    start = time.perf_counter()
+    secret = (folder / "dashboard.secret").read_text().strip()
+    while time.perf_counter() - start < limit_s:
+        reply = httpx.get(f"http://127.0.0.1:{port}/dashboard/{secret}/data.json", timeout=60)
+        if reply.status_code == 200 and reply.json()["background"].get("warm", True):
+            break
+        time.sleep(0.2)
+    return time.perf_counter() - start
+
+
+def background_jobs(folder: Path, port: int) -> Any:
+    """The dashboard's account of the background jobs (queued / training / planning seconds)."""
+    import httpx
+
+    secret = (folder / "dashboard.secret").read_text().strip()
+    reply = httpx.get(f"http://127.0.0.1:{port}/dashboard/{secret}/data.json", timeout=60)
+    return reply.json()["background"]["jobs"] if reply.status_code == 200 else None
+
+
+def report(result: dict[str, Any]) -> str:
+    """The numbers the issue names, one line each."""
+
+    def triple(values: dict[str, float | None], unit: str, scale: float = 1.0) -> str:
+        if values["median"] is None:
+            return "none"
+        shown = [
+            f"{scale * float(values[k] or 0):.{0 if unit == 'ms' else 1}f}" for k in ("median", "p95", "max")
+        ]
+        return " / ".join(shown) + f" {unit}"
+
+    lines = [
+        f"participants {result['participants']} (finished {result['finished']}), "
+        f"answers {result['answers']}, lost {result['lost']}, duplicated {result['duplicated']}",
+        f"answer latency median / p95 / max: {triple(result['latency_ms'], 'ms')}",
+        f"new round ready after the last answer, median / p95 / max: {triple(result['round_wait_s'], 's')}",
+        f"first round ready after practice, median / p95 / max: {triple(result['first_round_wait_s'], 's')}",
+        f"server RSS peak (server + workers): {result['server_rss_peak_mib']:.0f} MiB; "
+        f"workers warm {result['workers_warm_after_s']:.1f} s after the server answered",
+        f"load average (1 min) before {result['loadavg_before'][0]}, during "
+        + (
+            f"{result['loadavg_during']['mean']:.1f} mean / {result['loadavg_during']['max']:.1f} max"
+            if result["loadavg_during"]
+            else "?"
+        )
+        + f", after {result['loadavg_after'][0]}; whole run {result['seconds']:.0f} s",
+    ]
+    for kind, row in (result.get("background_jobs") or {}).items():
+        parts = [
+            f"{name} {row[key]['median']:.2f} / {row[key]['max']:.2f} s"
+            for name, key in (
+                ("queued", "queued_s"),
+                ("train", "train_s"),
+                ("plan", "plan_s"),
+                ("all", "seconds"),
+            )
+            if row.get(key)
+        ]
+        lines.append(f"  {kind} jobs ({row['count']}), median / max: " + ", ".join(parts))
+    return "\n".join(lines)
 
 
 def main() -> None:
@@ -302,9 +413,20 @@ def main() -> None:
         "--think", type=float, default=0.0, help="mean seconds a participant thinks per answer"
     )
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument(
+        "--motions", action="store_true", help="fetch every motion's JSON and sprite sheet, as the page does"
+    )
     options = parser.parse_args()
-    result = run_load(options.participants, options.rounds, options.queries, options.think, options.workers)
+    result = run_load(
+        options.participants,
+        options.rounds,
+        options.queries,
+        options.think,
+        options.workers,
+        motions=options.motions,
+    )
     print(json.dumps(result, indent=2))
+    print(report(result), file=sys.stderr)
 
 
 if __name__ == "__main__":

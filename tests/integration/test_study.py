@@ -272,3 +272,78 @@ def test_export_and_status_while_running(client: Any, tmp_path: Path) -> None:
     status = vad("study", "status", str(tmp_path / "study"), "--json")
     rows = json.loads(status.stdout)["participants"]
     assert [r["stage"] for r in rows] == ["done", "consent"]
+
+
+def test_each_label_extends_the_session_file_as_write_session_would(client: Any, tmp_path: Path) -> None:
+    """The study's per-answer writer builds its file once and then only adds to it, and what it writes
+    is the file ``write_session`` writes for the same session (held group by group, attribute by
+    attribute)."""
+    from tests.unit.test_fast_session_write import _describe
+    from vadcli.session.io import write_session
+    from vadcli.session.model import task_key
+
+    study: Study = client.study
+    person = Participant(client)
+    person.post("/consent", {"agree": True})
+    person.post("/practice", {})
+    participant_id = study.registry.all()[-1].id
+    home = tmp_path / "study" / "participants" / participant_id
+    given: list[str] = []
+    for _ in range(4):  # round 1 (2 queries and the attention check), then round 2's first motion
+        state = person.state()
+        assert state["stage"] == "label", state
+        found = study.find_trajectory(study.state(participant_id), state["item"])
+        assert found is not None
+        deadline = time.monotonic() + 30  # its group is prepared just after its round is ready
+        while study.prepared.get(found, task_key(found.trajectory.task)) is None:
+            assert time.monotonic() < deadline
+            time.sleep(0.02)
+        vad_values = simulated_vad(study, study.state(participant_id), state["item"])
+        assert person.post("/label", {"item": state["item"], "vad": vad_values}).json()["stored"] is True
+        given.append(state["item"])
+        stored = read_session(home / "session.h5")
+        assert [t.uid for t in stored.trajectories] == list(dict.fromkeys(given))  # in labelling order
+        assert [label.trajectory for label in stored.labels] == given
+        write_session(stored, tmp_path / "again.h5")
+        assert _describe(home / "session.h5") == _describe(tmp_path / "again.h5")
+    writer = study.state(participant_id).writer
+    assert writer is not None and writer.rebuilt == 1  # built at the first label, only extended since
+    assert writer.copied == 4  # every motion's group was prepared when its round became ready
+
+
+def test_long_poll_answers_when_the_round_is_ready(client: Any) -> None:
+    study: Study = client.study
+    person = Participant(client)
+    person.post("/consent", {"agree": True})
+    after = person.post("/practice", {}).json()
+    found = client.get(person.base + "/state", params={"wait": "1"}).json()
+    # Whether the round was ready at once or the request waited for it, the answer is the first motion.
+    assert after["stage"] in ("label", "waiting")
+    assert found["stage"] == "label" and found["round"] == 1 and found["position"] == 1
+    assert study.round_ready_s == [] or all(s >= 0 for s in study.round_ready_s)
+
+
+def test_the_pool_draws_a_rounds_motions_before_the_page_asks(tmp_path: Path) -> None:
+    from vadcli.study import worker as jobs
+    from vadcli.study.motion import cached_path
+
+    study = make_study(tmp_path / "study")
+    try:
+        common = study.common
+        assert common is not None
+        uid = common.trajectories[0].uid
+        assert not cached_path(study.folder, uid).exists()
+        result = jobs.render_motion(str(study.folder), "", "common.h5", uid)
+        assert result["drawn"] == 1
+        data = cached_path(study.folder, uid).read_bytes()
+        assert data.startswith(b"\x89PNG") and len(data) > 1000
+        assert jobs.render_motion(str(study.folder), "", "common.h5", uid)["drawn"] == 0  # kept
+        from starlette.testclient import TestClient
+
+        with TestClient(create_app(study), follow_redirects=False) as test_client:
+            person = Participant(test_client)
+            person.post("/consent", {"agree": True})
+            served = test_client.get(person.base + f"/motion/{uid}.png")
+            assert served.status_code == 200 and served.content == data  # the drawn-ahead file
+    finally:
+        study.close()

@@ -134,3 +134,38 @@ def test_the_cli_imports_no_web_stack() -> None:
         text=True,
     )
     assert probe.stdout.strip() == "[]", probe.stderr
+
+
+def _die_once(marker: str) -> dict[str, object]:
+    """A job whose process is killed the first time it runs (as the kernel kills one out of memory)."""
+    import os
+
+    path = Path(marker)
+    if not path.exists():
+        path.write_text("killed once")
+        os._exit(9)
+    return {"pid": os.getpid()}
+
+
+@pytest.mark.slow
+def test_a_killed_pool_process_is_replaced_and_its_job_run_again(tmp_path: Path) -> None:
+    import threading
+
+    from vadcli.study.worker import Worker
+
+    worker = Worker(1)
+    ended = threading.Event()
+    outcome: dict[str, object] = {}
+
+    def done(key: str, result: object, error: object) -> None:
+        outcome.update(key=key, result=result, error=error)
+        ended.set()
+
+    try:
+        assert worker.submit("p0001:round-2", _die_once, str(tmp_path / "marker"), on_done=done)
+        assert ended.wait(240)
+        assert outcome["error"] is None and isinstance(outcome["result"], dict)
+        assert worker.restarts == 1 and worker.pending() == 0
+        assert [job["key"] for job in worker.finished] == ["p0001:round-2"]
+    finally:
+        worker.close()

@@ -13,6 +13,7 @@ import mmap
 import os
 import sys
 import tempfile
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -817,6 +818,24 @@ def _same_file(a: Path, b: Path) -> bool:
 
 
 def _write(handle: h5py.File, session: Session) -> None:
+    _write_header(handle, session)
+    tasks = handle.create_group(S.TASKS)
+    keys: dict[str, str] = {}
+    for key, task in session.tasks.items():
+        _write_task(tasks, key, task)
+        keys[task.to_json()] = key
+    trajectories = handle.create_group(S.TRAJECTORIES)
+    for index, item in enumerate(session.trajectories):
+        task_name = keys.get(item.trajectory.task.to_json())
+        if task_name is None:
+            task_name = task_key(item.trajectory.task)
+            _write_task(tasks, task_name, item.trajectory.task, require=True)
+            keys[item.trajectory.task.to_json()] = task_name
+        _write_trajectory(trajectories, index, item, task_name)
+    _write_rest(handle, session)
+
+
+def _write_header(handle: h5py.File, session: Session) -> None:
     handle.attrs[S.ATTR_FORMAT] = S.FORMAT_NAME
     handle.attrs[S.ATTR_FORMAT_VERSION] = S.FORMAT_VERSION
     handle.attrs[S.ATTR_FORMAT_MINOR] = S.FORMAT_MINOR
@@ -825,49 +844,46 @@ def _write(handle: h5py.File, session: Session) -> None:
     handle.attrs[S.ATTR_SESSION_ID] = session.session_id
     handle.attrs[S.ATTR_ROBOT] = session.robot
     handle.attrs[S.ATTR_ROBOT_SPEC] = json.dumps(dict(session.robot_spec))
-    tasks = handle.create_group(S.TASKS)
-    keys: dict[str, str] = {}
-    for key, task in session.tasks.items():
-        group = tasks.create_group(key)
-        group.attrs["params"] = json.dumps(dict(task.params), sort_keys=True)
-        group.attrs["seed"] = -1 if task.seed is None else int(task.seed)
-        keys[task.to_json()] = key
-    trajectories = handle.create_group(S.TRAJECTORIES)
-    for index, item in enumerate(session.trajectories):
-        traj = item.trajectory
-        group = trajectories.create_group(S.key(S.TRAJECTORY_PREFIX, index))
-        group.create_dataset(S.STATES, data=traj.states)
-        group.create_dataset(S.CONTROLS, data=traj.controls)
-        group.create_dataset(S.DTS, data=traj.dts)
-        group.create_dataset(S.FEATURES, data=item.features)
-        task_name = keys.get(traj.task.to_json())
-        if task_name is None:
-            task_name = task_key(traj.task)
-            group_task = tasks.require_group(task_name)
-            group_task.attrs["params"] = json.dumps(dict(traj.task.params), sort_keys=True)
-            group_task.attrs["seed"] = -1 if traj.task.seed is None else int(traj.task.seed)
-            keys[traj.task.to_json()] = task_name
-        attrs = group.attrs
-        attrs[S.TRAJ_UID] = item.uid
-        attrs[S.TRAJ_TASK] = task_name
-        attrs[S.TRAJ_ORIGIN] = item.origin
-        attrs[S.TRAJ_ROUND] = item.round
-        attrs[S.TRAJ_SEED] = item.seed
-        attrs[S.TRAJ_METHOD] = item.method
-        attrs[S.TRAJ_MODEL_HASH] = item.model_hash
-        attrs[S.TRAJ_TARGET_NAME] = item.target_name
-        if traj.target is not None:
-            attrs[S.TRAJ_TARGET] = traj.target.as_array()
-        if traj.solve is not None:
-            solve = traj.solve
-            attrs[S.TRAJ_SOLVER_STATUS] = solve.status
-            attrs[S.TRAJ_SOLVER_ITERATIONS] = solve.iterations
-            attrs[S.TRAJ_CONSTRAINT_VIOLATION] = solve.constraint_violation
-            attrs[S.TRAJ_WALL_TIME] = solve.wall_time_s
-            attrs[S.TRAJ_SUCCESS] = solve.success
-            attrs[S.TRAJ_OBJECTIVE] = solve.objective
-            attrs[S.TRAJ_STYLE_COST] = solve.style_cost
-        attrs[S.TRAJ_META] = json.dumps(dict(traj.meta), default=float)
+
+
+def _write_task(tasks: h5py.Group, key: str, task: Task, *, require: bool = False) -> None:
+    group = tasks.require_group(key) if require else tasks.create_group(key)
+    group.attrs["params"] = json.dumps(dict(task.params), sort_keys=True)
+    group.attrs["seed"] = -1 if task.seed is None else int(task.seed)
+
+
+def _write_trajectory(trajectories: h5py.Group, index: int, item: StoredTrajectory, task_name: str) -> None:
+    traj = item.trajectory
+    group = trajectories.create_group(S.key(S.TRAJECTORY_PREFIX, index))
+    group.create_dataset(S.STATES, data=traj.states)
+    group.create_dataset(S.CONTROLS, data=traj.controls)
+    group.create_dataset(S.DTS, data=traj.dts)
+    group.create_dataset(S.FEATURES, data=item.features)
+    attrs = group.attrs
+    attrs[S.TRAJ_UID] = item.uid
+    attrs[S.TRAJ_TASK] = task_name
+    attrs[S.TRAJ_ORIGIN] = item.origin
+    attrs[S.TRAJ_ROUND] = item.round
+    attrs[S.TRAJ_SEED] = item.seed
+    attrs[S.TRAJ_METHOD] = item.method
+    attrs[S.TRAJ_MODEL_HASH] = item.model_hash
+    attrs[S.TRAJ_TARGET_NAME] = item.target_name
+    if traj.target is not None:
+        attrs[S.TRAJ_TARGET] = traj.target.as_array()
+    if traj.solve is not None:
+        solve = traj.solve
+        attrs[S.TRAJ_SOLVER_STATUS] = solve.status
+        attrs[S.TRAJ_SOLVER_ITERATIONS] = solve.iterations
+        attrs[S.TRAJ_CONSTRAINT_VIOLATION] = solve.constraint_violation
+        attrs[S.TRAJ_WALL_TIME] = solve.wall_time_s
+        attrs[S.TRAJ_SUCCESS] = solve.success
+        attrs[S.TRAJ_OBJECTIVE] = solve.objective
+        attrs[S.TRAJ_STYLE_COST] = solve.style_cost
+    attrs[S.TRAJ_META] = json.dumps(dict(traj.meta), default=float)
+
+
+def _write_rest(handle: h5py.File, session: Session) -> None:
+    """Everything after the trajectories: labels, model, evaluation, provenance."""
     labels = handle.create_group(S.LABELS)
     rows = list(session.labels)
     labels.create_dataset(S.LABEL_VAD, data=np.array([r.vad.as_array() for r in rows]).reshape(-1, 3))
@@ -905,3 +921,186 @@ def _write(handle: h5py.File, session: Session) -> None:
     provenance.create_dataset(
         S.HISTORY, data=np.array([json.dumps(h) for h in session.history], dtype=object), dtype=_STR
     )
+
+
+# ------------------------------------------------------------------------------ a growing session
+class GrowingSessionWriter:
+    """Writes successive versions of one session file that grows, as ``vad study`` rewrites a
+    participant's file after every answer: each version is written as ``write_session`` writes it (the
+    same groups, datasets and attributes, in the same order), atomically and fsynced, but what did not
+    change since the last version is not built again.
+
+    The writer keeps, in memory, an HDF5 image holding the header, the tasks and the trajectories
+    written so far. A new version whose header is the same and whose tasks and trajectories start with
+    those already in the image (the same objects) only adds the new ones to the image; the labels, the
+    model, the evaluation and the provenance, which change every time, are then written into a copy of
+    the image. Anything else (another header, a trajectory removed or changed) builds the image afresh.
+    One writer belongs to one file; it is not thread-safe (the caller serialises a file's writes).
+    """
+
+    def __init__(self, prepared: PreparedTrajectories | None = None) -> None:
+        """``prepared``: trajectory groups built ahead, copied in instead of built when one is added."""
+        self.prepared = prepared
+        self._image: bytes | None = None
+        self._header: tuple[Any, ...] = ()
+        self._tasks: list[tuple[str, Task]] = []
+        self._trajectories: list[StoredTrajectory] = []
+        self._task_names: list[str] = []
+        self.rebuilt = 0
+        """How many times the image was built afresh (for tests and benchmarks)."""
+        self.copied = 0
+        """How many trajectories were copied in from ``prepared`` (for tests and benchmarks)."""
+
+    def write(self, session: Session, path: str | Path) -> None:
+        """Replace ``path`` by ``session`` (as ``write_session`` does, for a file path)."""
+        replace_with_bytes(Path(path), self.image(session))
+
+    def image(self, session: Session) -> bytes:
+        """The file's bytes for ``session``."""
+        keys: dict[str, str] = {}
+        for key, task in session.tasks.items():
+            keys[task.to_json()] = key
+        names = [keys.get(item.trajectory.task.to_json()) for item in session.trajectories]
+        if any(name is None for name in names):
+            self._image = None  # a trajectory whose task is not among the session's: the plain path
+            return _file_image(session)
+        task_names = [name for name in names if name is not None]
+        if not self._extends(session, task_names):
+            self._start(session)
+        assert self._image is not None
+        with _open_image(self._image) as handle:
+            tasks, trajectories = handle[S.TASKS], handle[S.TRAJECTORIES]
+            fresh_tasks = list(session.tasks.items())[len(self._tasks) :]
+            start = len(self._trajectories)
+            sources: dict[int, h5py.File] = {}
+            try:
+                for index in range(start, len(session.trajectories)):
+                    item = session.trajectories[index]
+                    found = None if self.prepared is None else self.prepared.get(item, task_names[index])
+                    if found is not None:
+                        sources[index] = _open_image(found, writable=False)
+                by_task = {
+                    task_names[index]: source[S.TASKS][task_names[index]]
+                    for index, source in sources.items()
+                    if session.tasks[task_names[index]] == session.trajectories[index].trajectory.task
+                }
+                for key, task in fresh_tasks:
+                    if key in by_task:
+                        handle.copy(by_task[key], tasks, name=key)
+                    else:
+                        _write_task(tasks, key, task)
+                for index in range(start, len(session.trajectories)):
+                    name = S.key(S.TRAJECTORY_PREFIX, index)
+                    if index in sources:
+                        handle.copy(sources[index][S.TRAJECTORIES][PREPARED], trajectories, name=name)
+                        self.copied += 1
+                    else:
+                        _write_trajectory(trajectories, index, session.trajectories[index], task_names[index])
+            finally:
+                for source in sources.values():
+                    source.close()
+            if fresh_tasks or start < len(session.trajectories):
+                handle.flush()
+                self._image = handle.id.get_file_image()
+                self._tasks.extend(fresh_tasks)
+                self._trajectories.extend(session.trajectories[start:])
+                self._task_names = task_names
+            _write_rest(handle, session)
+            handle.flush()
+            return bytes(handle.id.get_file_image())
+
+    def _extends(self, session: Session, task_names: list[str]) -> bool:
+        if self._image is None or self._header != _header_of(session):
+            return False
+        tasks = list(session.tasks.items())
+        if len(tasks) < len(self._tasks) or len(session.trajectories) < len(self._trajectories):
+            return False
+        if any(a[0] != b[0] or a[1] != b[1] for a, b in zip(tasks, self._tasks, strict=False)):
+            return False
+        if any(a is not b for a, b in zip(session.trajectories, self._trajectories, strict=False)):
+            return False
+        # A new task may change which key an earlier trajectory's task is written under.
+        return task_names[: len(self._task_names)] == self._task_names
+
+    def _start(self, session: Session) -> None:
+        self.rebuilt += 1
+        with _new_image(track_order=True) as handle:
+            _write_header(handle, session)
+            handle.create_group(S.TASKS)
+            handle.create_group(S.TRAJECTORIES)
+            handle.flush()
+            self._image = handle.id.get_file_image()
+        self._header = _header_of(session)
+        self._tasks, self._trajectories, self._task_names = [], [], []
+
+
+PREPARED = "prepared"
+"""The name of the one trajectory group in a prepared image."""
+
+
+class PreparedTrajectories:
+    """Trajectory groups built ahead of the answers that add them to a ``GrowingSessionWriter``'s file
+    (``vad study`` prepares a round's motions when the round is ready, off the answers' path): adding one
+    is then one copy inside HDF5 instead of some twenty attribute and dataset writes. A prepared group is
+    used only for the very object it was made from and under the task name it was made with. Shared by
+    many writers; thread-safe."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._images: dict[str, tuple[StoredTrajectory, str, bytes]] = {}
+
+    def prepare(self, items: Sequence[StoredTrajectory]) -> int:
+        """Build the groups of ``items`` not prepared yet (their task named as ``Session`` names it);
+        returns how many were built."""
+        built = 0
+        for item in items:
+            with self._lock:
+                known = self._images.get(item.uid)
+            if known is not None and known[0] is item:
+                continue
+            name = task_key(item.trajectory.task)
+            with _new_image(track_order=False) as handle:
+                _write_task(handle.create_group(S.TASKS), name, item.trajectory.task)
+                _write_trajectory(handle.create_group(S.TRAJECTORIES), 0, item, name)
+                handle[S.TRAJECTORIES].move(S.key(S.TRAJECTORY_PREFIX, 0), PREPARED)
+                handle.flush()
+                image = bytes(handle.id.get_file_image())
+            with self._lock:
+                self._images[item.uid] = (item, name, image)
+            built += 1
+        return built
+
+    def get(self, item: StoredTrajectory, task_name: str) -> bytes | None:
+        with self._lock:
+            known = self._images.get(item.uid)
+        if known is None or known[0] is not item or known[1] != task_name:
+            return None
+        return known[2]
+
+    def __len__(self) -> int:
+        with self._lock:
+            return len(self._images)
+
+
+def _header_of(session: Session) -> tuple[Any, ...]:
+    return (session.created_at, session.session_id, session.robot, json.dumps(dict(session.robot_spec)))
+
+
+_IMAGE_BLOCK = 1 << 20
+_image_names = iter(range(1 << 62))
+
+
+def _new_image(*, track_order: bool) -> h5py.File:
+    """An empty HDF5 file in memory only (the core driver without a backing file)."""
+    name = f"vad-image-{os.getpid()}-{next(_image_names)}"
+    return h5py.File(name, "w", driver="core", backing_store=False, track_order=track_order)
+
+
+def _open_image(image: bytes, *, writable: bool = True) -> h5py.File:
+    """An in-memory HDF5 file starting as ``image`` (which is left as it was)."""
+    access = h5py.h5p.create(h5py.h5p.FILE_ACCESS)
+    access.set_fapl_core(_IMAGE_BLOCK, False)
+    access.set_file_image(image)
+    name = f"vad-image-{os.getpid()}-{next(_image_names)}".encode()
+    mode = h5py.h5f.ACC_RDWR if writable else h5py.h5f.ACC_RDONLY
+    return h5py.File(h5py.h5f.open(name, mode, access))

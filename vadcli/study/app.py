@@ -19,11 +19,11 @@ Security model (docs/study.md says the same to users):
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
 import hashlib
 import hmac
-import io
 import json
-import math
 from collections.abc import Awaitable, Callable
 from pathlib import Path
 from typing import Any
@@ -32,12 +32,13 @@ from urllib.parse import urlsplit
 from vadcli.errors import InvalidInputError, OutputError, PreconditionError, VadError
 from vadcli.study import metrics
 from vadcli.study.engine import ITEM_PATTERN, Study
+from vadcli.study.motion import MOTION_COLUMNS, MOTION_FPS, MOTION_SIZE, cached_path, render_to_cache
 from vadcli.study.store import PROLIFIC_KEYS, Participant, dashboard_secret
 
 MAX_BODY = 16 * 1024
-MOTION_FPS = 15.0
-MOTION_SIZE = (640, 200)
-MOTION_COLUMNS = 8
+WAIT_S = 20.0
+"""The longest ``GET /p/TOKEN/state?wait=1`` holds a waiting participant's request open: it answers as
+soon as their next round is ready (the page asks again after a timeout)."""
 UID_PATTERN = ITEM_PATTERN
 CSP = (
     "default-src 'none'; script-src 'self'; style-src 'self'; img-src 'self' blob: data:; "
@@ -60,8 +61,21 @@ def create_app(study: Study, *, allowed_hosts: tuple[str, ...] | None = None) ->
         loader=FileSystemLoader(str(PACKAGE / "templates")), autoescape=select_autoescape(["html"])
     )
     secret = dashboard_secret(study.folder)
-    cache = study.folder / "cache"
     config = study.config
+    loop: list[asyncio.AbstractEventLoop] = []
+    ready: dict[str, asyncio.Event] = {}
+    """Per participant, set when their background work ends (only touched in the event loop)."""
+
+    def wake(participant_id: str) -> None:
+        event = ready.pop(participant_id, None)
+        if event is not None:
+            event.set()
+
+    def changed(participant_id: str) -> None:  # a background thread
+        if loop:
+            loop[0].call_soon_threadsafe(wake, participant_id)
+
+    study.on_change(changed)
 
     def csrf_token(participant: Participant) -> str:
         return hmac.new(secret.encode(), f"csrf:{participant.id}".encode(), hashlib.sha256).hexdigest()
@@ -170,6 +184,16 @@ def create_app(study: Study, *, allowed_hosts: tuple[str, ...] | None = None) ->
         if participant is None:
             return refuse(404, "no such participant link")
         found = await run_in_threadpool(study.stage, participant.id)
+        if found.get("stage") == "waiting" and request.query_params.get("wait") == "1":
+            # Long poll: answer when the round is ready (or after WAIT_S), not every half second.
+            if not loop:
+                loop.append(asyncio.get_running_loop())
+            event = ready.setdefault(participant.id, asyncio.Event())
+            found = await run_in_threadpool(study.stage, participant.id)  # it may have ended meanwhile
+            if found.get("stage") == "waiting":
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(event.wait(), WAIT_S)
+                found = await run_in_threadpool(study.stage, participant.id)
         return JSONResponse(found, headers=headers())
 
     def post(
@@ -261,27 +285,13 @@ def create_app(study: Study, *, allowed_hosts: tuple[str, ...] | None = None) ->
 
     def motion_png(participant: Participant, uid: str) -> bytes:
         found = _motion(participant, uid)
-        path = cache / f"motion-{uid}.png"  # uid checked above: 16 hex digits
-        if path.exists():
-            return path.read_bytes()
+        path = cached_path(study.folder, uid)  # uid checked above: 16 hex digits
+        with contextlib.suppress(FileNotFoundError):
+            return path.read_bytes()  # drawn ahead by the background pool, or asked for before
         renderer = _renderer(found)
         if renderer is None:
             raise PreconditionError("this robot has no animation")
-        from PIL import Image
-
-        frames = renderer.frames(found.trajectory, MOTION_FPS, MOTION_SIZE)
-        width, height = MOTION_SIZE
-        rows = math.ceil(len(frames) / MOTION_COLUMNS)
-        sheet = Image.new("RGB", (width * MOTION_COLUMNS, height * rows), (255, 255, 255))
-        for index, frame in enumerate(frames):
-            sheet.paste(frame, ((index % MOTION_COLUMNS) * width, (index // MOTION_COLUMNS) * height))
-        buffer = io.BytesIO()
-        sheet.save(buffer, format="PNG", optimize=False)
-        data = buffer.getvalue()
-        from vadcli.atomic import replace_with_bytes
-
-        replace_with_bytes(path, data, create_folder=True)
-        return data
+        return render_to_cache(study.folder, renderer, uid, found.trajectory)
 
     async def motion(request: Request) -> Response:
         participant = participant_of(request)

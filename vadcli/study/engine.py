@@ -16,7 +16,7 @@ import math
 import random
 import re
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -76,6 +76,8 @@ class ParticipantState:
     metrics: dict[str, Any] | None = None
     error: str = ""
     lock: threading.Lock = field(default_factory=threading.Lock)
+    writer: Any = None
+    """The ``GrowingSessionWriter`` of their session file (made on the first label)."""
 
 
 class Study:
@@ -90,7 +92,10 @@ class Study:
         self.config = study_config.load(folder)
         self.registry = Registry(folder)
         self.read_only = read_only
-        self.worker = jobs.Worker(0 if read_only else self.config.workers if processes is None else processes)
+        pool = 0 if read_only else self.config.workers if processes is None else processes
+        self.worker = jobs.Worker(pool, study=folder)
+        self.draw_ahead = pool > 0
+        """Whether the pool draws each new round's motions before the page asks (not with a thread)."""
         self._states: dict[str, ParticipantState] = {}
         self._states_lock = threading.Lock()
         self._text_to_vad = text_to_vad
@@ -99,6 +104,13 @@ class Study:
         self.round_ready_s: list[float] = []
         """Seconds from a round's last answer to its next round being ready (every one this run)."""
         self._round_done_at: dict[str, float] = {}
+        self._listeners: list[Callable[[str], None]] = []
+        from vadcli.session.io import PreparedTrajectories
+
+        self.prepared = PreparedTrajectories()
+        """The trajectory groups of the motions people will label, built when their round is ready, so
+        that an answer copies its motion into the session file instead of building it."""
+        self._robot_spec: dict[str, Any] | None = None
 
     # ------------------------------------------------------------------------------ set-up
     def prepare_common(self) -> Session:
@@ -111,7 +123,34 @@ class Study:
         if not path.exists():
             jobs.plan_common(self.folder)
         self.common = read_session(path)
+        if not self.read_only:
+            self.worker.start()  # the pool's processes warm up on these motions before anyone waits
+            self._draw("study", "", COMMON, [t.uid for t in self.common.trajectories])
+            self.prepared.prepare(self.attention_items())
         return self.common
+
+    def _draw(self, owner: str, participant_id: str, file: str, uids: Sequence[str]) -> None:
+        """Have the pool draw a file's motions (``uids``, in the order the page shows them) ahead of the
+        page, one job a motion. The server draws any still missing when a page asks, so a failure here
+        costs only time (it is counted on the dashboard)."""
+        if not self.draw_ahead:
+            return
+        for uid in dict.fromkeys(uids):
+            self.worker.submit(
+                f"{owner}:draw-{uid}",
+                jobs.render_motion,
+                str(self.folder),
+                participant_id,
+                file,
+                uid,
+                on_done=lambda *_: None,
+                priority=jobs.PRIORITY_DRAW,
+            )
+
+    def on_change(self, listener: Callable[[str], None]) -> None:
+        """Call ``listener(participant_id)`` (in a background thread) when background work for that
+        participant ends, so that a page waiting for its next round hears of it at once."""
+        self._listeners.append(listener)
 
     def close(self) -> None:
         self.worker.close()
@@ -186,6 +225,8 @@ class Study:
                 continue
             if index > 0 and not self._round_complete(state, index - 1):
                 return
+            # A first round is planned as soon as someone joins; they need it once they have practised.
+            ahead = index == 0 and not participant.practiced
             self.worker.submit(
                 f"{participant.id}:round-{index + 1}",
                 jobs.prepare_round,
@@ -194,6 +235,7 @@ class Study:
                 participant.seed,
                 index,
                 on_done=self._finished,
+                priority=jobs.PRIORITY_AHEAD if ahead else jobs.PRIORITY_WAITING,
             )
             return
         if state.evaluation is None:
@@ -209,21 +251,44 @@ class Study:
     def _finished(self, key: str, result: dict[str, Any] | None, error: str | None) -> None:
         import time
 
-        participant_id = key.split(":", 1)[0]
+        from vadcli.session.io import read_session
+
+        participant_id, job = key.split(":", 1)
         with self._states_lock:
             state = self._states.get(participant_id)
         if state is None:
             return
-        with state.lock:
-            if error is not None:
-                state.error = f"{key}: {error}"
-                return
-            fresh = self._load(state.participant)
-            state.rounds, state.evaluation = fresh.rounds, fresh.evaluation
-            state.questions, state.answers, state.metrics = fresh.questions, fresh.answers, fresh.metrics
-            done_at = self._round_done_at.pop(key, None)
-            if done_at is not None:
-                self.round_ready_s.append(time.perf_counter() - done_at)
+        ready: Session | None = None
+        try:
+            with state.lock:
+                if error is not None:
+                    state.error = f"{key}: {error}"
+                    return
+                home = self._home(state.participant)
+                if job.startswith("round-"):
+                    # Only the new round is read; the rounds already shown keep their objects (the
+                    # session writer keeps what it built from them).
+                    index = int(job.removeprefix("round-")) - 1
+                    if state.rounds[index] is None:
+                        state.rounds[index] = read_session(home / jobs.ROUND_FILE.format(index + 1))
+                    ready = state.rounds[index]
+                    # The round's own motions, in the order the page shows them (the shared ones are drawn).
+                    queries = state.rounds[index]
+                    mine = set() if queries is None else {t.uid for t in queries.trajectories}
+                    shown = [item.uid for item in self.round_items(state, index) or [] if item.uid in mine]
+                    self._draw(participant_id, participant_id, jobs.ROUND_FILE.format(index + 1), shown)
+                elif state.evaluation is None:
+                    self._load_evaluation(state)
+                    shown = [q.question.uid for q in state.questions]
+                    self._draw(participant_id, participant_id, jobs.EVALUATION_FILE, shown)
+                done_at = self._round_done_at.pop(key, None)
+                if done_at is not None:
+                    self.round_ready_s.append(time.perf_counter() - done_at)
+        finally:
+            for listener in self._listeners:
+                listener(participant_id)
+        if ready is not None:  # while they watch the round's first motion
+            self.prepared.prepare(ready.trajectories)
 
     # ------------------------------------------------------------------------------ items
     def round_items(self, state: ParticipantState, index: int) -> list[Item] | None:
@@ -358,7 +423,9 @@ class Study:
                 raise PreconditionError("consent comes first")
             if not state.participant.practiced:
                 state.participant = self.registry.update(participant_id, practiced=now_iso())
-            return self._stage(state)
+            stage = self._stage(state)
+        self._schedule(state)  # their first round is needed now: ahead of rounds prepared for later
+        return stage
 
     def text_to_vad(self, text: Any) -> tuple[VAD, str]:
         """A word or sentence mapped to VAD by the labeller's language path (loaded once, lazily)."""
@@ -428,27 +495,34 @@ class Study:
         return None
 
     def _write_labels(self, state: ParticipantState, labels: list[Label]) -> None:
-        """The participant's session file with these labels, written atomically and fsynced."""
-        from vadcli.session.io import write_session
+        """The participant's session file with these labels, written atomically and fsynced.
+
+        The participant's ``GrowingSessionWriter`` writes the same file ``write_session`` would, but
+        builds only what changed since the last answer (the new motion, the labels, the history)."""
+        from vadcli.session.io import GrowingSessionWriter
 
         session = self.session_of(state, labels)
-        write_session(session, self._home(state.participant) / jobs.SESSION_FILE)
+        if state.writer is None:
+            state.writer = GrowingSessionWriter(self.prepared)
+        state.writer.write(session, self._home(state.participant) / jobs.SESSION_FILE)
         state.session_id, state.created_at = session.session_id, session.created_at
 
     def session_of(self, state: ParticipantState, labels: Sequence[Label]) -> Session:
-        from vadcli.registry import load_robot
+        if self._robot_spec is None:
+            from vadcli.registry import load_robot
 
-        robot = load_robot(self.config.robot)
-        session = Session(robot=self.config.robot, robot_spec=robot.spec.as_dict())
+            self._robot_spec = dict(load_robot(self.config.robot).spec.as_dict())
+        session = Session(robot=self.config.robot, robot_spec=self._robot_spec)
         if state.session_id:
             session = replace(session, session_id=state.session_id, created_at=state.created_at)
-        # Only the labelled motions: the file stays small, so rewriting it after each answer stays quick
-        # (the motions still to label are in the round files).
-        labelled = {label.trajectory for label in labels}
-        session = session.with_trajectories(t for t in self.attention_items() if t.uid in labelled)
+        # Only the labelled motions, in the order they were first labelled: the file stays small, and
+        # each answer only adds to it (the motions still to label are in the round files).
+        known = {t.uid: t for t in self.attention_items()}
         for queries in state.rounds:
             if queries is not None:
-                session = session.with_trajectories(t for t in queries.trajectories if t.uid in labelled)
+                known.update((t.uid, t) for t in queries.trajectories)
+        order = dict.fromkeys(label.trajectory for label in labels)
+        session = session.with_trajectories(known[uid] for uid in order if uid in known)
         options = {
             "participant": state.participant.id,
             "study": self.config.title,

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import io
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -89,7 +90,11 @@ def export_study(folder: Path, output: Path) -> list[Path]:
                     )
         if not loaded:
             raise PreconditionError(f"{folder}: no participant has given a label yet")
-        pooled = merge_sessions([item.session for item in loaded]).with_history(
+        # Every file is read once, so every label is kept: merge_sessions' de-duplication would fold a
+        # participant's two equal labels of an attention check given within the same second into one.
+        unlabelled = merge_sessions([replace(item.session, labels=()) for item in loaded])
+        every = [label for item in loaded for label in item.session.labels]
+        pooled = unlabelled.with_labels(every).with_history(
             "study-export", options={"participants": len(loaded)}
         )
         target = output / "pooled.labels.h5"

@@ -128,9 +128,40 @@ def overview(study: Study) -> dict[str, Any]:
         "agreement": agreement({p: v for p, v in first_labels.items() if v}),
         "background": {
             "pending": study.worker.pending(),
+            "warm": study.worker.warm(),
+            "pool_restarts": study.worker.restarts,
             "finished": len(study.worker.finished),
             "failed": sum(1 for job in study.worker.finished if job["error"]),
             "round_ready_median_s": float(np.median(study.round_ready_s)) if study.round_ready_s else None,
             "round_ready_max_s": max(study.round_ready_s) if study.round_ready_s else None,
+            "jobs": job_times(study.worker.finished),
         },
     }
+
+
+def job_times(finished: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Where the background time goes, per kind of job (``first round``: planned when someone joins;
+    ``next round``: train + plan after a round's last answer; ``evaluation``): how many ended, and the
+    median and max seconds queued (waiting for a free process), training, planning and in all (from
+    being queued to the end)."""
+    kinds: dict[str, list[Mapping[str, Any]]] = {}
+    for job in finished:
+        name = str(job.get("key", "")).split(":", 1)[-1]
+        kind = (
+            "drawing motions"
+            if name.startswith("draw-")
+            else "first round"
+            if name == "round-1"
+            else "evaluation"
+            if name == "evaluation"
+            else "next round"
+        )
+        kinds.setdefault(kind, []).append(job)
+    out: dict[str, Any] = {}
+    for kind, jobs in sorted(kinds.items()):
+        row: dict[str, Any] = {"count": len(jobs)}
+        for field in ("queued_s", "train_s", "plan_s", "seconds"):
+            values = [float(j[field]) for j in jobs if isinstance(j.get(field), int | float)]
+            row[field] = {"median": float(np.median(values)), "max": max(values)} if values else None
+        out[kind] = row
+    return out

@@ -45,6 +45,9 @@ def run(folder: Path, host: str, port: int) -> None:
             )
             sys.stderr.flush()
             app = create_app(study, allowed_hosts=allowed_hosts(host))
-            uvicorn.run(app, host=host, port=port, log_level="warning", access_log=False)
+            # A page waiting for its round holds a request open (a long poll): do not wait for it on exit.
+            uvicorn.run(
+                app, host=host, port=port, log_level="warning", access_log=False, timeout_graceful_shutdown=2
+            )
         finally:
             study.close()

@@ -105,6 +105,10 @@ class Registry:
         self.study = study
         self.path = study / REGISTRY
         self._lock = threading.Lock()
+        """Guards the in-memory tables; held only for lookups and changes, never while writing the file
+        (a token lookup runs on the server's event loop and must not wait for another's fsync)."""
+        self._save_lock = threading.Lock()
+        """Serialises writes of ``participants.json``; each writes the tables as they are then."""
         self._by_id: dict[str, Participant] = {}
         self._by_digest: dict[str, str] = {}
         self._by_prolific: dict[str, str] = {}
@@ -133,9 +137,12 @@ class Registry:
             self._by_prolific[pid] = participant.id
 
     def _save(self) -> None:
-        entries = [asdict(p) for p in sorted(self._by_id.values(), key=lambda p: p.number)]
-        text = json.dumps({"participants": entries}, indent=1)
-        write_private(self.path, text.encode("utf-8"))
+        """Write the registry as it is now (call without ``_lock``); returns once it is on disk."""
+        with self._save_lock:
+            with self._lock:
+                entries = [asdict(p) for p in sorted(self._by_id.values(), key=lambda p: p.number)]
+            text = json.dumps({"participants": entries}, indent=1)
+            write_private(self.path, text.encode("utf-8"))
 
     # ------------------------------------------------------------------------------ queries
     def all(self) -> list[Participant]:
@@ -190,7 +197,7 @@ class Registry:
                     prolific=prolific,
                 )
             self._add(participant)
-            self._save()
+        self._save()
         participant.folder(self.study).mkdir(parents=True, exist_ok=True)
         return participant, token
 
@@ -198,5 +205,5 @@ class Registry:
         with self._lock:
             participant = replace(self._by_id[participant_id], **changes)
             self._by_id[participant_id] = participant
-            self._save()
-            return participant
+        self._save()
+        return participant

@@ -239,10 +239,12 @@
     }
     if (stage === "failed") $("failed-message").textContent = next.message;
     clearTimeout(polling);
-    if (stage === "waiting") polling = setTimeout(refresh, 500);
+    // While their round is prepared the server holds the request until it is ready (a long poll).
+    if (stage === "waiting") polling = setTimeout(() => refresh(true), 0);
   }
-  async function refresh() {
-    try { await fetchState(() => api("/state")); } catch (error) { showError(error.message); polling = setTimeout(refresh, 2000); }
+  async function refresh(wait) {
+    try { await fetchState(() => api(wait ? "/state?wait=1" : "/state")); }
+    catch (error) { showError(error.message); polling = setTimeout(() => refresh(wait), 2000); }
   }
 
   $("consent-box").addEventListener("change", () => { $("consent-button").disabled = !$("consent-box").checked; });
@@ -271,5 +273,5 @@
       if (q.kind === "choose" && event.key === "Enter" && picked.length >= q.picks) $("choice-submit").click();
     }
   });
-  refresh();
+  refresh(false);
 })();
