@@ -6,6 +6,7 @@ import copy
 import json
 import os
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 import h5py
@@ -195,6 +196,9 @@ def test_replacing_is_the_one_atomic_write_every_file_uses(tmp_path: Path) -> No
 
 def test_merge_combines_files_and_rejects_mixed_robots() -> None:
     a, b = small_session(2), small_session(3)
+    # b holds a's two labels as they are (small_session stamps labels with the time it ran at, which
+    # may be another second) and one of its own
+    b = replace(b, labels=(*a.labels, *b.labels[2:]))
     merged = merge_sessions([a, b])
     assert len(merged.trajectories) == 3  # two shared trajectories deduplicated by uid
     assert len(merged.labels) == 3  # the same label held by two files counts once
