@@ -110,13 +110,31 @@ def query(
     strategy: Annotated[
         str,
         typer.Option(
-            help="uniform | active | kmeans | eval | disagreement | info-gain "
+            help="uniform | active | kmeans | eval | balanced | disagreement | info-gain "
             "(the last two need a --model trained with --ensemble K > 1)"
         ),
     ] = "active",
     round_index: Annotated[
         int | None, typer.Option("--round", help="Round number (default: from labels).")
     ] = None,
+    first_round: Annotated[
+        str,
+        typer.Option(
+            help="With no labels yet: model (the strategy's targets, one untrained network) | diverse "
+            "(the most spread-out of --diverse-networks x --batch candidates) | corners (E's corners "
+            "and centre)."
+        ),
+    ] = "model",
+    diverse_networks: Annotated[
+        int, typer.Option(help="--first-round diverse: untrained networks planning candidates.")
+    ] = 8,
+    pool: Annotated[
+        int,
+        typer.Option(
+            help="With an ensemble --model: plan pool x --batch candidates, keep the --batch the "
+            "members disagree on most."
+        ),
+    ] = 1,
     alpha: Alpha = defaults.ALPHA,
     style_iterations: StyleIterations = defaults.STYLE_ITERATIONS,
     base_iterations: BaseIterations = defaults.BASE_ITERATIONS,
@@ -149,6 +167,9 @@ def query(
         round=round_index,
         plan=settings,
         lexicon=lexicon,
+        first_round=first_round,
+        diverse_networks=diverse_networks,
+        pool=pool,
     )
     session = run([f.session for f in label_files], options, model=model_record, report=report)
     write(session, output, inputs, [*label_files, *model_files])

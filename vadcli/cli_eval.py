@@ -201,6 +201,9 @@ def experiment(
     base_iterations: BaseIterations = defaults.BASE_ITERATIONS,
     style_iterations: StyleIterations = defaults.STYLE_ITERATIONS,
     train_iterations: Annotated[int, typer.Option(help="Training iteration cap per network.")] = 3000,
+    l1: Annotated[
+        float, typer.Option(help="L1 weight regularisation of every training (vad train --l1).")
+    ] = 2e-4,
     robot: Annotated[str, typer.Option(help="Robot name (vacuumbot, cassie).")] = "vacuumbot",
     teacher: Annotated[
         str,
@@ -213,6 +216,24 @@ def experiment(
         str, typer.Option(help="How query targets are chosen (eval: the N emotions, as the paper).")
     ] = "eval",
     ensemble: Annotated[int, typer.Option(help="Style networks K trained together (ours).")] = 1,
+    pool: Annotated[
+        int,
+        typer.Option(
+            help="With --ensemble K > 1: plan pool x --batch candidates a round, label the --batch "
+            "the members disagree on most."
+        ),
+    ] = 1,
+    first_round: Annotated[
+        str,
+        typer.Option(
+            help="Round 1's queries: model (as every round) | diverse (most spread-out of "
+            "--diverse-networks x batch candidates) | corners (E's corners and centre); ours only."
+        ),
+    ] = "model",
+    first_batch: Annotated[int, typer.Option(help="Queries in round 1 (0: --batch).")] = 0,
+    diverse_networks: Annotated[
+        int, typer.Option(help="--first-round diverse: untrained networks planning candidates.")
+    ] = 8,
     personal: Annotated[
         bool,
         typer.Option(
@@ -273,9 +294,14 @@ def experiment(
             reuse=reuse,
             plan=plan_settings(alpha, base_iterations, style_iterations),
             train_iterations=train_iterations,
+            train_l1=l1,
             teacher=teacher,
             strategy=strategy,
             ensemble=ensemble,
+            pool=pool,
+            first_round=first_round,
+            first_batch=first_batch,
+            diverse_networks=diverse_networks,
             population=tuple(population or (DEFAULT_POPULATION if personal else ())),
             population_queries=population_queries,
             adapt=adapt,

@@ -132,7 +132,19 @@ COMPARISON_COLOURS = (
     "#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf", "#7f7f7f",
 )  # fmt: skip
 METHOD_STYLES = {"ours": "-", "sep": "--", "sep-all": ":"}
-COMPARED_SETTINGS = ("teacher", "strategy", "ensemble", "population", "adapt")
+COMPARED_SETTINGS = (
+    "teacher",
+    "strategy",
+    "ensemble",
+    "population",
+    "adapt",
+    "rounds",
+    "batch",
+    "first_round",
+    "first_batch",
+    "pool",
+    "train_l1",
+)
 """Settings that name a line of a comparison when the files differ in them (in this order)."""
 
 
@@ -146,10 +158,18 @@ def setting_label(name: str, value: Any) -> str:
         from vadcli.teachers import parse_teacher
 
         return f"teacher {parse_teacher(str(value)).short_name}"
-    return f"{name} {value}"
+    if name == "rounds":
+        return f"{value} rounds"
+    if name == "train_l1":
+        return f"L1 {float(value):g}"
+    if name == "first_batch":
+        return f"first batch {value}" if value else "first batch = batch"
+    return f"{name.replace('_', ' ')} {value}"
 
 
 DEFAULT_SETTINGS = {"teacher": "paper", "strategy": "eval", "ensemble": 1, "population": []}
+FILE_DEFAULTS = {"first_round": "model", "first_batch": 0, "pool": 1, "train_l1": 2e-4}
+"""Settings that results files written before they existed do not hold, with the value they had."""
 
 
 def describe_settings(settings: Mapping[str, Any]) -> str:
@@ -166,14 +186,17 @@ def describe_settings(settings: Mapping[str, Any]) -> str:
 
 def line_labels(settings: Sequence[Mapping[str, Any]], names: Sequence[str]) -> list[str]:
     """A label per results file: the compared settings in which the files differ, else the file's name."""
-    differing = [key for key in COMPARED_SETTINGS if len({repr(s.get(key)) for s in settings}) > 1]
+    defaults = {**DEFAULT_SETTINGS, **FILE_DEFAULTS}
+    differing = [
+        key for key in COMPARED_SETTINGS if len({repr(s.get(key, defaults.get(key))) for s in settings}) > 1
+    ]
     if not differing:
         return list(names)
     labels = []
     for entry, name in zip(settings, names, strict=True):
         parts = []
         for key in differing:
-            value = entry.get(key, DEFAULT_SETTINGS.get(key))
+            value = entry.get(key, defaults.get(key))
             if isinstance(value, (list, tuple)):
                 value = list(value)
             personal = bool(entry.get("population"))
@@ -183,9 +206,7 @@ def line_labels(settings: Sequence[Mapping[str, Any]], names: Sequence[str]) -> 
                 continue
             parts.append(setting_label(key, value))
         if not parts:  # the defaults themselves, where only they tell this line from the others
-            parts = [
-                setting_label(k, entry.get(k, DEFAULT_SETTINGS.get(k))) for k in differing if k != "adapt"
-            ]
+            parts = [setting_label(k, entry.get(k, defaults.get(k))) for k in differing if k != "adapt"]
         labels.append(", ".join(parts) or name)
     return labels
 

@@ -6,6 +6,9 @@
   previous labels L held fixed (Lloyd / hard-EM iterations from a k-means++ start that counts L as
   already chosen). With no previous labels, round 1 is ``uniform`` (as in the paper).
 * ``eval``: the evaluation emotions sampled with replacement (the simulated experiments).
+* ``balanced``: the evaluation emotions in turn: each query goes to an emotion asked least often so far
+  (the label files' queries counted by their target's name; ties in a seeded random order), so that
+  20 queries over 6 emotions ask each 3 or 4 times where ``eval`` may ask one once or never.
 * ``disagreement`` and ``info-gain``: ``active``'s coverage objective with each emotive point weighted
   by how unsure the model's ensemble is about motions that show it,
   sum_i w_i min_{l in S ∪ L} ||e_i - l||^2. The uncertainty is read in target space, without planning:
@@ -19,14 +22,17 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from vadcli.errors import InvalidOptionError
+from vadcli.errors import InvalidInputError, InvalidOptionError
 from vadcli.types import VAD, FloatArray
 
-STRATEGIES = ("uniform", "active", "kmeans", "eval", "disagreement", "info-gain")
+STRATEGIES = ("uniform", "active", "kmeans", "eval", "balanced", "disagreement", "info-gain")
+EVALUATION_STRATEGIES = ("eval", "balanced")
+"""Strategies whose targets are the evaluation emotions."""
 UNCERTAINTY_STRATEGIES = ("disagreement", "info-gain")
 """Strategies that need the current model's ensemble (K > 1)."""
 PRIOR_VARIANCE = 1.0 / 3.0
@@ -168,9 +174,10 @@ def select_targets(
     evaluation: dict[str, VAD] | None = None,
     restarts: int = 4,
     uncertainty: Uncertainty | None = None,
+    asked: dict[str, int] | None = None,
 ) -> list[QueryTarget]:
     """The batch's ``count`` targets. ``disagreement`` / ``info-gain`` need ``uncertainty`` (without it
-    they are ``active``)."""
+    they are ``active``); ``balanced`` counts the queries ``asked`` so far per evaluation emotion."""
     if count <= 0:
         raise InvalidOptionError(f"--batch must be positive, got {count}")
     if strategy not in STRATEGIES:
@@ -182,6 +189,17 @@ def select_targets(
         names = list(evaluation)
         picks = rng.integers(0, len(names), size=count)
         return [QueryTarget(vad=evaluation[names[i]], name=names[i]) for i in picks]
+    if strategy == "balanced":
+        if not evaluation:
+            raise InvalidOptionError("strategy 'balanced' needs evaluation emotions")
+        counts = {name: int((asked or {}).get(name, 0)) for name in evaluation}
+        chosen = []
+        for _ in range(count):
+            order = [list(evaluation)[i] for i in rng.permutation(len(evaluation))]
+            name = min(order, key=lambda n: counts[n])  # the first of the least asked, in a random order
+            counts[name] += 1
+            chosen.append(QueryTarget(vad=evaluation[name], name=name))
+        return chosen
     weighted = strategy in UNCERTAINTY_STRATEGIES
     if weighted and uncertainty is None:
         strategy, weighted = "active", False
@@ -204,3 +222,77 @@ def select_targets(
             best, best_cost = centres, cost
     assert best is not None
     return [QueryTarget(vad=VAD.from_array(np.clip(c, -1.0, 1.0))) for c in best]
+
+
+# ------------------------------------------------------------------------------- the first round
+FIRST_ROUNDS = ("model", "diverse", "corners")
+"""How a session with no labels picks its first batch: ``model``, the strategy's targets planned with
+the one untrained network (as the paper); ``diverse``, a pool of candidates planned with several
+untrained networks for uniform random targets, of which the most spread-out in feature space are kept
+(``farthest_point_indices`` on ``trajectory_summaries``); ``corners``, the targets the corners and the
+centre of E, planned with the untrained network."""
+DIVERSE_NETWORKS = 8
+"""``diverse``: untrained networks that plan candidates, ``batch`` candidates each."""
+
+
+def trajectory_summaries(features: Sequence[FloatArray]) -> FloatArray:
+    """(C, 4F) one row per trajectory: per feature, its mean, standard deviation, minimum and maximum
+    over the waypoints of the trajectory's (T, F) features, each column z-scored over the C trajectories
+    (a column that does not vary is 0). Robot-agnostic: only the style network's input is read."""
+    rows = []
+    for item in features:
+        values = np.asarray(item, dtype=np.float64)
+        if values.ndim != 2 or len(values) == 0:
+            raise InvalidInputError(f"trajectory features must be (T, F) with T > 0, got {values.shape}")
+        rows.append(np.concatenate([values.mean(0), values.std(0), values.min(0), values.max(0)]))
+    if not rows:
+        return np.zeros((0, 0))
+    if len({len(r) for r in rows}) != 1:
+        raise InvalidInputError("trajectory features must all have the same number of columns")
+    table = np.array(rows)
+    spread = table.std(0)
+    centred = table - table.mean(0)
+    return np.divide(centred, spread, out=np.zeros_like(centred), where=spread > 1e-12)
+
+
+def farthest_point_indices(points: FloatArray, count: int, fixed: FloatArray | None = None) -> list[int]:
+    """Greedy farthest-point selection of ``count`` rows of ``points`` (P, D): each pick is the row whose
+    distance to the nearest row already picked (or of ``fixed``, (Q, D), e.g. trajectories already
+    labelled) is largest; with nothing picked or fixed, the first pick is the row farthest from the
+    points' mean. Deterministic (ties go to the lower index); indices in the order picked."""
+    points = np.asarray(points, dtype=np.float64)
+    if not 0 < count <= len(points):
+        raise InvalidOptionError(f"cannot pick {count} of {len(points)} candidates")
+    if fixed is not None and len(fixed):
+        nearest = ((points[:, None, :] - np.asarray(fixed)[None]) ** 2).sum(-1).min(1)
+    else:
+        nearest = ((points - points.mean(0)) ** 2).sum(1)
+    chosen: list[int] = []
+    while len(chosen) < count:
+        scores = nearest.copy()
+        scores[chosen] = -np.inf
+        pick = int(np.argmax(scores))
+        chosen.append(pick)
+        nearest = np.minimum(nearest, ((points - points[pick]) ** 2).sum(1))
+    return chosen
+
+
+def corner_targets(count: int, rng: np.random.Generator) -> list[QueryTarget]:
+    """``count`` targets from the 8 corners of E and its centre, in a seeded random order (every one of
+    the 9 once before any repeats)."""
+    if count <= 0:
+        raise InvalidOptionError(f"--batch must be positive, got {count}")
+    corners = np.array(
+        [[v, a, d] for v in (-1.0, 1.0) for a in (-1.0, 1.0) for d in (-1.0, 1.0)] + [[0.0, 0.0, 0.0]]
+    )
+    order = np.concatenate([rng.permutation(len(corners)) for _ in range(-(-count // len(corners)))])
+    return [QueryTarget(vad=VAD.from_array(corners[i])) for i in order[:count]]
+
+
+def most_uncertain_indices(variances: FloatArray, count: int) -> list[int]:
+    """The ``count`` rows of ``variances`` (C, 3), an ensemble's variance per dimension on C planned
+    candidates, with the largest total variance, most uncertain first (ties: the lower index first)."""
+    total = np.asarray(variances, dtype=np.float64).reshape(-1, 3).sum(1)
+    if not 0 < count <= len(total):
+        raise InvalidOptionError(f"cannot pick {count} of {len(total)} candidates")
+    return [int(i) for i in np.argsort(-total, kind="stable")[:count]]

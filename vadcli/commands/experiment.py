@@ -105,6 +105,22 @@ class RunSettings:
     each batch of ``batch`` with a different untrained network)."""
     adapt: str = "finetune"
     """Personal mode: how the prior adapts (``vadcli.commands.train.TrainOptions.adapt``)."""
+    first_round: str = "model"
+    """How round 1's queries are made (``vadcli.queries.FIRST_ROUNDS``): ``model``, the strategy's
+    targets planned with the untrained model; ``diverse``, the most spread-out in feature space of
+    ``diverse_networks`` x ``first_batch`` candidates of as many untrained networks; ``corners``, the
+    corners and centre of E planned with the untrained model."""
+    diverse_networks: int = 8
+    first_batch: int = 0
+    """Queries in round 1 (0: ``batch``, as every other round)."""
+    train_l1: float = 2e-4
+    """``TrainOptions.l1`` of every training (ours)."""
+    train_tolerance: float = 1e-4
+    """``TrainOptions.tolerance``: training stops when the loss fell by less than this fraction over
+    ``TrainOptions.check_every`` iterations."""
+    pool: int = 1
+    """With an ensemble: plan ``pool`` x the round's queries and keep those the members disagree on most
+    (``vadcli.commands.query.select_uncertain``)."""
 
     def __post_init__(self) -> None:
         for name in ("rounds", "batch", "tasks", "train_iterations", "ensemble", "population_queries"):
@@ -112,7 +128,25 @@ class RunSettings:
                 raise InvalidOptionError(
                     f"--{name.replace('_', '-')} must be positive, got {getattr(self, name)}"
                 )
-        from vadcli.queries import STRATEGIES
+        for name in ("pool", "diverse_networks"):
+            if not 1 <= getattr(self, name) <= 64:
+                raise InvalidOptionError(
+                    f"--{name.replace('_', '-')} must be between 1 and 64, got {getattr(self, name)}"
+                )
+        if self.first_batch < 0:
+            raise InvalidOptionError(
+                f"--first-batch must be 0 (as --batch) or positive, got {self.first_batch}"
+            )
+        if not (self.train_l1 >= 0 and math.isfinite(self.train_l1)):
+            raise InvalidOptionError(f"--l1 must be non-negative, got {self.train_l1}")
+        if not (self.train_tolerance >= 0 and math.isfinite(self.train_tolerance)):
+            raise InvalidOptionError(f"--train-tolerance must be non-negative, got {self.train_tolerance}")
+        from vadcli.queries import FIRST_ROUNDS, STRATEGIES
+
+        if self.first_round not in FIRST_ROUNDS:
+            raise InvalidOptionError(
+                f"--first-round must be one of {', '.join(FIRST_ROUNDS)}, got {self.first_round!r}"
+            )
         from vadcli.teachers import parse_teacher
 
         if self.strategy not in STRATEGIES:
@@ -125,6 +159,14 @@ class RunSettings:
     @property
     def personal(self) -> bool:
         return bool(self.population)
+
+    def round_size(self, round_index: int) -> int:
+        """Queries of round ``round_index`` (0-based): ``first_batch`` for round 0 if set, else ``batch``."""
+        return self.first_batch if round_index == 0 and self.first_batch else self.batch
+
+    def labels_after(self, rounds: int) -> int:
+        """Labels after the first ``rounds`` rounds."""
+        return sum(self.round_size(k) for k in range(rounds))
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -160,6 +202,7 @@ class ExperimentConfig:
             for flag, on in (
                 ("--ensemble", self.settings.ensemble > 1),
                 ("--personal/--population", self.settings.personal),
+                (f"--first-round {self.settings.first_round}", self.settings.first_round != "model"),
             )
             if on
         ]
@@ -168,6 +211,10 @@ class ExperimentConfig:
             raise InvalidOptionError(
                 f"{' and '.join(needs_ours)} apply to method ours only; drop {', '.join(others)} "
                 "(--methods ours)"
+            )
+        if self.settings.first_round == "diverse" and self.settings.personal:
+            raise InvalidOptionError(
+                "--first-round diverse plans with untrained networks; it cannot start from a prior"
             )
 
     def runs(self) -> list[RunSpec]:
@@ -206,7 +253,7 @@ class RunSpec:
         prior = (s.population_queries + 8.0) if s.personal else 0.0
         return (
             (s.rounds + 1) * self.evaluation_trajectories
-            + s.rounds * s.batch
+            + s.labels_after(s.rounds) * (s.diverse_networks if s.first_round == "diverse" else 1)
             + 8.0 * networks * s.rounds
             + prior
         )
@@ -272,13 +319,16 @@ def query_options(spec: RunSpec, round_index: int) -> QueryOptions:
     s = spec.settings
     return QueryOptions(
         robot=s.robot,
-        batch=s.batch,
+        batch=s.round_size(round_index),
         strategy=s.strategy,
         seed=spec.seed,
         round=round_index,
         plan=s.plan,
         evaluation_emotions=spec.emotions,
         method=spec.method,
+        first_round=s.first_round,
+        diverse_networks=s.diverse_networks,
+        pool=s.pool,
     )
 
 
@@ -344,7 +394,9 @@ def population_prior(spec: RunSpec, report: Reporter = NULL_REPORTER) -> tuple[M
         batch += 1
     trained = train.run(
         pooled,
-        train.TrainOptions(method="ours", seed=seed, iterations=s.train_iterations, ensemble=s.ensemble),
+        train.TrainOptions(
+            method="ours", seed=seed, iterations=s.train_iterations, ensemble=s.ensemble, l1=s.train_l1
+        ),
     )
     assert trained.model is not None
     record = {
@@ -432,14 +484,17 @@ def run_one(spec: RunSpec, report: Reporter = NULL_REPORTER) -> RunResult:
             options_q = query_options(spec, phase) if querying else None
             tick = time.perf_counter()
             queries = None
-            if options_q is not None and s.combine_batches:
+            # A diverse first round plans its candidates with networks of its own (``query.run``).
+            diverse = phase == 0 and s.first_round == "diverse"
+            if options_q is not None and s.combine_batches and not diverse:
                 q_targets, q_tasks = choose_queries(label_sessions, options_q, model)
                 requests = [
                     PlanRequest(t, q, "query", phase) for t, q in zip(q_tasks, q_targets, strict=True)
                 ]
                 planned = plan(s.robot, evaluation + requests, model, s.plan)
                 stored = planned[: len(items)]
-                queries = query_session(options_q, planned[len(items) :])
+                kept = query.select_uncertain(model, planned[len(items) :], options_q.batch)
+                queries = query_session(options_q, kept)
             else:
                 stored = plan(s.robot, evaluation, model, s.plan)
                 if options_q is not None:
@@ -450,8 +505,8 @@ def run_one(spec: RunSpec, report: Reporter = NULL_REPORTER) -> RunResult:
                 PlanTiming(
                     phase=phase,
                     evaluation=len(items),
-                    queries=s.batch if querying else 0,
-                    combined=bool(querying and s.combine_batches),
+                    queries=s.round_size(phase) if querying else 0,
+                    combined=bool(querying and s.combine_batches and not diverse),
                     seconds=seconds,
                 )
             )
@@ -459,7 +514,7 @@ def run_one(spec: RunSpec, report: Reporter = NULL_REPORTER) -> RunResult:
             result = score(model, items, stored, evaluator, spec.emotions, s.tasks, spec.seed, options)
             spent["scoring_s"] += time.perf_counter() - tick
             summary = EvaluationSummary.from_dict(_plain(result.as_dict()), f"{spec.key}: round {phase}")
-            phases.append(PhaseResult(round=phase, queries=phase * s.batch, evaluation=summary))
+            phases.append(PhaseResult(round=phase, queries=s.labels_after(phase), evaluation=summary))
             if queries is None:
                 continue
             tick = time.perf_counter()
@@ -475,6 +530,8 @@ def run_one(spec: RunSpec, report: Reporter = NULL_REPORTER) -> RunResult:
                     evaluation_emotions=spec.emotions,
                     ensemble=s.ensemble,
                     adapt=s.adapt,
+                    l1=s.train_l1,
+                    tolerance=s.train_tolerance,
                 ),
                 prior=prior,
             )
