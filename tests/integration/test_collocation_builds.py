@@ -171,6 +171,7 @@ def test_only_a_cold_batch_of_several_grids_outside_a_daemon_is_split(monkeypatc
     robot = Cassie(CassieParameters())
     tasks = [_scaled_task(0.1), _scaled_task(0.2)]
     monkeypatch.setattr(plan_module.os, "sched_getaffinity", lambda _: {0, 1, 2, 3})
+    monkeypatch.setattr(plan_module.DEFAULT_CACHE, "solvers", {})  # cold, whatever ran before
     assert plan_module.parallel_processes(robot, tasks, None) == 2
     assert plan_module.parallel_processes(robot, tasks[:1] * 2, None) == 1  # one grid
     assert plan_module.parallel_processes(robot, tasks, NLPCache()) == 1  # a cache of the caller's own
@@ -179,3 +180,6 @@ def test_only_a_cold_batch_of_several_grids_outside_a_daemon_is_split(monkeypatc
     monkeypatch.delenv("VAD_PROCESSES")
     monkeypatch.setattr(plan_module.os, "sched_getaffinity", lambda _: {0})
     assert plan_module.parallel_processes(robot, tasks, None) == 1  # one core
+    monkeypatch.setattr(plan_module.os, "sched_getaffinity", lambda _: {0, 1})
+    monkeypatch.setattr(plan_module.DEFAULT_CACHE, "solvers", {"built": None})
+    assert plan_module.parallel_processes(robot, tasks, None) == 1  # warm: this process keeps its builds
