@@ -249,6 +249,9 @@ def experiment(
         int, typer.Option(help="Trajectories each population teacher labels.")
     ] = 60,
     adapt: Annotated[str, typer.Option(help="How the prior adapts: finetune | head.")] = "finetune",
+    prior_weight: Annotated[
+        float, typer.Option(help="With --adapt finetune: the pull towards the prior (as vad train).")
+    ] = 0.1,
     executor: Annotated[str, typer.Option(help="process | serial | ray")] = "process",
     workers: Annotated[int, typer.Option(help="Worker processes (0: every local core).")] = 0,
     address: Annotated[
@@ -305,6 +308,7 @@ def experiment(
             population=tuple(population or (DEFAULT_POPULATION if personal else ())),
             population_queries=population_queries,
             adapt=adapt,
+            prior_weight=prior_weight,
         ),
     )
     target = Path(output)

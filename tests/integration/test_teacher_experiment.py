@@ -194,3 +194,12 @@ def test_an_ensemble_run_trains_k_members_and_queries_by_their_disagreement() ->
     # the same round 0; then other targets (round 1 falls back to the coverage objective), another model
     assert result.metrics["quality"][0] == eval_run.metrics["quality"][0]
     assert result.training[0].sha256 != eval_run.training[0].sha256
+
+
+def test_the_pull_towards_the_prior_is_a_setting_of_the_run() -> None:
+    settings = replace(TINY, population=("paper", "vivid"), population_queries=6, teacher="coupled")
+    pulled = run_one(RunSpec("ours", 2, 0, replace(settings, prior_weight=5.0)))
+    default = run_one(RunSpec("ours", 2, 0, settings))
+    assert RunSettings.from_dict(replace(settings, prior_weight=5.0).as_dict()).prior_weight == 5.0
+    assert pulled.phases[0].evaluation.model.sha256 == default.phases[0].evaluation.model.sha256  # one prior
+    assert pulled.phases[-1].evaluation.model.sha256 != default.phases[-1].evaluation.model.sha256

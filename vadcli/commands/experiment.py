@@ -105,6 +105,8 @@ class RunSettings:
     each batch of ``batch`` with a different untrained network)."""
     adapt: str = "finetune"
     """Personal mode: how the prior adapts (``vadcli.commands.train.TrainOptions.adapt``)."""
+    prior_weight: float = 0.1
+    """Personal mode, ``finetune``: the pull towards the prior (``TrainOptions.prior_weight``)."""
     first_round: str = "model"
     """How round 1's queries are made (``vadcli.queries.FIRST_ROUNDS``): ``model``, the strategy's
     targets planned with the untrained model; ``diverse``, the most spread-out in feature space of
@@ -139,6 +141,8 @@ class RunSettings:
             )
         if not (self.train_l1 >= 0 and math.isfinite(self.train_l1)):
             raise InvalidOptionError(f"--l1 must be non-negative, got {self.train_l1}")
+        if not (self.prior_weight >= 0 and math.isfinite(self.prior_weight)):
+            raise InvalidOptionError(f"--prior-weight must be non-negative, got {self.prior_weight}")
         if not (self.train_tolerance >= 0 and math.isfinite(self.train_tolerance)):
             raise InvalidOptionError(f"--train-tolerance must be non-negative, got {self.train_tolerance}")
         from vadcli.queries import FIRST_ROUNDS, STRATEGIES
@@ -530,6 +534,7 @@ def run_one(spec: RunSpec, report: Reporter = NULL_REPORTER) -> RunResult:
                     evaluation_emotions=spec.emotions,
                     ensemble=s.ensemble,
                     adapt=s.adapt,
+                    prior_weight=s.prior_weight,
                     l1=s.train_l1,
                     tolerance=s.train_tolerance,
                 ),
