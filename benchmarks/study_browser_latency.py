@@ -6,7 +6,8 @@ One participant labels a study's motions in the page. For each answer the page i
 canvas (the animation frame that draws it), and to the frame after it (when that picture has been
 presented). The answer's POST is timed too (the browser's resource timing). An answer that ends a round
 (the page then waits for the next one) is counted apart. ``--others N`` adds N simulated participants
-(``benchmarks.study_load``, fetching every motion as a page does) working at the same time, as load.
+(``benchmarks.study_load``, fetching every motion as a page does: its JSON, and its sprite sheet only
+where the JSON carries no scene for the page to draw) working at the same time, as load.
 
     .venv/bin/python -m benchmarks.study_browser_latency --queries 10 [--others 10] [--think 1.5]
 """
@@ -61,6 +62,27 @@ MEASURE = """([previous]) => {
 }"""
 
 
+class PageLikeParticipant(SimulatedParticipant):
+    """A simulated participant that fetches a motion as the page now does: the JSON, and the PNG sheet
+    only where the JSON has no ``scene`` (VacuumBot's page draws its motions itself)."""
+
+    def fetch_motions(self, *uids: str | None) -> None:
+        for uid in uids:
+            if not self.motions or not uid:
+                continue
+            uid = uid.replace("-repeat", "")
+            if uid in self._fetched:
+                continue
+            reply = self.http.get(f"{self.page}/motion/{uid}.json")
+            if reply.status_code != 200:
+                raise RuntimeError(f"motion {uid}.json: {reply.status_code}")
+            if reply.json().get("scene") is None:
+                sheet = self.http.get(f"{self.page}/motion/{uid}.png")
+                if sheet.status_code != 200:
+                    raise RuntimeError(f"motion {uid}.png: {sheet.status_code}")
+            self._fetched.add(uid)
+
+
 def run_browser(
     queries: int = 10, others: int = 0, think_s: float = 1.5, workers: int = 2, headless: bool = True
 ) -> dict[str, Any]:
@@ -85,7 +107,7 @@ def run_browser(
     load_during: list[float] = []
     try:
         wait_until_warm(folder, port)
-        crowd = [SimulatedParticipant(base, folder, think_s, seed, motions=True) for seed in range(others)]
+        crowd = [PageLikeParticipant(base, folder, think_s, seed, motions=True) for seed in range(others)]
         threads = [threading.Thread(target=person.run, daemon=True) for person in crowd]
         for thread in threads:
             thread.start()

@@ -1,6 +1,8 @@
 """A real browser (Debian's headless Chromium through Playwright) takes one participant from consent
-to completion: the canvas animates, the sliders move, the answers land in the HDF5 file, the
-completion page appears. ``VAD_STUDY_SCREENSHOTS=docs/figures`` keeps a screenshot of each page there."""
+to completion: the page draws VacuumBot's motions on the canvas itself (from the motion's JSON, no
+PNG asked for; the picture matches the server's drawer), the canvas animates, the sliders move, the
+answers land in the HDF5 file, the completion page appears. ``VAD_STUDY_SCREENSHOTS=docs/figures``
+keeps a screenshot of each page there."""
 
 from __future__ import annotations
 
@@ -75,6 +77,8 @@ def test_a_participant_in_a_real_browser(server: Any, tmp_path: Path) -> None:
         # bypass_csp: Playwright's own waits evaluate strings, which the pages' strict CSP forbids
         page = browser.new_page(viewport={"width": 900, "height": 900}, bypass_csp=True)
         page.set_default_timeout(120_000)
+        requested: list[str] = []
+        page.on("request", lambda request: requested.append(request.url))
         page.goto(base + "/join")
         page.wait_for_selector("#stage-consent:not([hidden])")
         page.screenshot(path=str(shots / "study-consent.png"), full_page=True)
@@ -117,7 +121,9 @@ def test_a_participant_in_a_real_browser(server: Any, tmp_path: Path) -> None:
                     break
                 page.wait_for_timeout(20)
             assert len(pictures) >= 2, frames  # the canvas animates: its pictures differ
+            assert page.evaluate("document.getElementById('motion').dataset.drawer") == "page"
             if labelled == 0:
+                _compare_with_the_server_frame(page, study, participant, previous, shots)
                 page.fill("#text", "cheerful")
                 page.press("#text", "Enter")  # Enter in the text box shows the word's VAD on the sliders
                 page.wait_for_function("document.getElementById('mapped').textContent.includes('cheerful')")
@@ -158,9 +164,46 @@ def test_a_participant_in_a_real_browser(server: Any, tmp_path: Path) -> None:
         page.goto(f"{base}/dashboard/{secret}")
         page.screenshot(path=str(shots / "study-dashboard.png"), full_page=True)
         browser.close()
+    # VacuumBot is drawn by the page from each motion's JSON: no frame sheet was ever asked for.
+    motion_requests = [url for url in requested if "/motion/" in url]
+    assert len([url for url in motion_requests if url.endswith(".json")]) >= 7
+    assert [url for url in motion_requests if not url.endswith(".json")] == []
     session = read_session(study.folder / "participants" / participant / "session.h5")
     assert len(session.labels) == labelled == 6
     assert session.labels[0].source == "language" and session.labels[0].text == "cheerful"
     assert float(session.labels[1].vad.as_array()[0]) == pytest.approx(0.30)
     assert answered == 4
     assert all((shots / f"study-{name}.png").stat().st_size > 5000 for name in ("consent", "label", "done"))
+
+
+def _compare_with_the_server_frame(page: Any, study: Study, participant: str, uid: str, shots: Path) -> None:
+    """The page's last frame of motion ``uid`` looks like the server's drawing of it: the same layout
+    and colours (only anti-aliasing and the band's font differ). The two are kept in ``shots``."""
+    import base64
+    import io
+
+    import numpy as np
+    from PIL import Image
+
+    from vadcli.render import vacuumbot as drawer
+    from vadcli.render.common import frame_times
+    from vadcli.study.motion import MOTION_FPS, MOTION_SIZE
+
+    found = study.find_trajectory(study.state(participant), uid)
+    assert found is not None
+    trajectory = found.trajectory
+    last = len(frame_times(trajectory, MOTION_FPS)) - 1
+    page.wait_for_function(f"+document.getElementById('motion').dataset.frame === {last}")
+    url = page.evaluate("document.getElementById('motion').toDataURL('image/png')")
+    drawn = Image.open(io.BytesIO(base64.b64decode(url.split(",", 1)[1]))).convert("RGB")
+    server = drawer.draw_frame(trajectory, trajectory.duration_s, size=MOTION_SIZE)
+    assert drawn.size == server.size == MOTION_SIZE
+    pair = Image.new("RGB", (MOTION_SIZE[0], 2 * MOTION_SIZE[1] + 6), (255, 255, 255))
+    pair.paste(drawn, (0, 0))  # the page's frame above the server's
+    pair.paste(server, (0, MOTION_SIZE[1] + 6))
+    pair.save(shots / "study-frame-page-vs-server.png")
+    difference = np.abs(np.asarray(drawn, float) - np.asarray(server, float)).max(axis=2)
+    band = max(16, round(MOTION_SIZE[1] * drawer.BAND_SHARE))
+    scene = difference[band + 2 :]  # below the caption band, whose text is set in another font
+    assert float((scene > 40).mean()) < 0.004, float((scene > 40).mean())  # the same shapes, same places
+    assert float(difference.mean()) < 1.5, float(difference.mean())

@@ -347,3 +347,48 @@ def test_the_pool_draws_a_rounds_motions_before_the_page_asks(tmp_path: Path) ->
             assert served.status_code == 200 and served.content == data  # the drawn-ahead file
     finally:
         study.close()
+
+
+def test_the_motion_json_carries_the_scene_the_page_draws_vacuumbot_from(client: Any) -> None:
+    import numpy as np
+
+    from vadcli.render import vacuumbot as drawer
+    from vadcli.render.common import frame_times, state_at
+    from vadcli.study.motion import MOTION_FPS
+
+    person = Participant(client)
+    person.post("/consent", {"agree": True})
+    study: Study = client.study
+    assert study.common is not None
+    stored = study.common.trajectories[0]
+    meta = client.get(person.base + f"/motion/{stored.uid}.json").json()
+    scene = meta["scene"]
+    trajectory = stored.trajectory
+    times = frame_times(trajectory, MOTION_FPS)
+    assert scene["drawer"] == "vacuumbot" and meta["frames"] == len(times) == len(scene["states"])
+    np.testing.assert_allclose(scene["times"], times, rtol=0, atol=1e-12)
+    expected = np.array([state_at(trajectory, float(t)) for t in times])
+    np.testing.assert_allclose(np.array(scene["states"]), expected, rtol=0, atol=1e-12)
+    assert not np.allclose(expected[0], expected[-1])  # the states move: the check above has teeth
+    np.testing.assert_allclose(scene["waypoint_states"], trajectory.states, rtol=0, atol=1e-12)
+    assert scene["dust_x"] == float(trajectory.task.params["dust_x"])
+    assert scene["view"] == list(drawer.view_range(trajectory))
+    assert scene["colours"]["cart"] == list(drawer.CART_RGB)
+    assert scene["geometry"]["wheel_radius"] == drawer.WHEEL_RADIUS
+    # still checked: a motion that is not the participant's is refused with the scene
+    assert client.get(person.base + "/motion/0123456789abcdef.json").status_code == 400
+
+
+def test_no_png_is_drawn_ahead_for_a_robot_the_page_draws(tmp_path: Path) -> None:
+    from vadcli.study.page_scene import page_draws, page_scene
+
+    folder = tmp_path / "study"
+    study_config.write(folder, study_config.StudyConfig(**{**FAST, "workers": 1}))
+    study = Study(folder, processes=1)  # a pool that would draw ahead; no process starts without a job
+    try:
+        assert study.page_draws and not study.draw_ahead
+        study._draw("study", "", "common.h5", ["0123456789abcdef"])
+        assert study.worker.pending() == 0
+    finally:
+        study.close()
+    assert not page_draws("vadcli.render.cassie") and page_scene("vadcli.render.cassie", None) is None  # type: ignore[arg-type]

@@ -255,13 +255,18 @@ def create_app(study: Study, *, allowed_hosts: tuple[str, ...] | None = None) ->
 
     def motion_json(participant: Participant, uid: str) -> Any:
         found = _motion(participant, uid)
+        from vadcli.registry import entry_for
         from vadcli.render.common import frame_times
+        from vadcli.study.page_scene import page_scene
 
         count = len(frame_times(found.trajectory, MOTION_FPS))
         entry = _renderer(found)
+        # Where the page draws this robot itself, the scene it draws from (no PNG is asked for).
+        scene = page_scene(entry_for(config.robot).renderer, found.trajectory)
         return {
             "uid": uid,
             "drawn": entry is not None,
+            "scene": scene,
             "frames": count,
             "columns": MOTION_COLUMNS,
             "width": MOTION_SIZE[0],

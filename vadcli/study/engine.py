@@ -94,8 +94,14 @@ class Study:
         self.read_only = read_only
         pool = 0 if read_only else self.config.workers if processes is None else processes
         self.worker = jobs.Worker(pool, study=folder)
-        self.draw_ahead = pool > 0
-        """Whether the pool draws each new round's motions before the page asks (not with a thread)."""
+        from vadcli.registry import entry_for
+        from vadcli.study.page_scene import page_draws
+
+        self.page_draws = page_draws(entry_for(self.config.robot).renderer)
+        """Whether the page draws this robot's motions itself, from their JSON (``page_scene``)."""
+        self.draw_ahead = pool > 0 and not self.page_draws
+        """Whether the pool draws each new round's motions before the page asks (not with a thread, and
+        not where the page draws them)."""
         self._states: dict[str, ParticipantState] = {}
         self._states_lock = threading.Lock()
         self._text_to_vad = text_to_vad

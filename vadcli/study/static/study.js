@@ -30,12 +30,147 @@
     return data;
   }
 
+  // ------------------------------------------------------------------ the page's own drawers
+  // Python's round(): halves go to the even neighbour (2.5 -> 2), as the server's drawer rounds widths.
+  function pyRound(value) {
+    const floor = Math.floor(value), rest = value - floor;
+    if (rest > 0.5) return floor + 1;
+    if (rest < 0.5) return floor;
+    return floor % 2 === 0 ? floor : floor + 1;
+  }
+  function rgb(c) { return "rgb(" + c[0] + "," + c[1] + "," + c[2] + ")"; }
+  // Pillow's shapes cover the pixels from x0 to x1 inclusive: half a pixel more on each side than the
+  // canvas's, whose coordinates are also moved by half a pixel (drawVacuumBot's transform).
+  function ellipse(ctx, x0, y0, x1, y1, colour) {
+    ctx.fillStyle = colour;
+    ctx.beginPath();
+    ctx.ellipse((x0 + x1) / 2, (y0 + y1) / 2, Math.max(0, (x1 - x0) / 2) + 0.5, Math.max(0, (y1 - y0) / 2) + 0.5, 0, 0, 2 * Math.PI);
+    ctx.fill();
+  }
+  function rect(ctx, x0, y0, x1, y1, colour) {
+    ctx.fillStyle = colour;
+    ctx.fillRect(x0 - 0.5, y0 - 0.5, x1 - x0 + 1, y1 - y0 + 1);
+  }
+  function roundedRect(ctx, x0, y0, x1, y1, radius, colour) {
+    x0 -= 0.5; y0 -= 0.5; x1 += 0.5; y1 += 0.5;
+    const r = Math.max(0, Math.min(radius, (x1 - x0) / 2, (y1 - y0) / 2));
+    ctx.fillStyle = colour;
+    ctx.beginPath();
+    ctx.moveTo(x0 + r, y0);
+    ctx.arcTo(x1, y0, x1, y1, r); ctx.arcTo(x1, y1, x0, y1, r);
+    ctx.arcTo(x0, y1, x0, y0, r); ctx.arcTo(x0, y0, x1, y0, r);
+    ctx.closePath();
+    ctx.fill();
+  }
+  // Pillow's lines of an even width lie half a pixel further right and down than the odd ones.
+  function polyline(ctx, points, colour, width) {
+    const shift = width % 2 === 0 ? 0.5 : 0;
+    ctx.strokeStyle = colour; ctx.lineWidth = width; ctx.lineCap = "butt"; ctx.lineJoin = "round";
+    ctx.beginPath();
+    points.forEach((p, i) => {
+      if (i === 0) ctx.moveTo(p[0] + shift, p[1] + shift); else ctx.lineTo(p[0] + shift, p[1] + shift);
+    });
+    ctx.stroke();
+  }
+
+  // VacuumBot's frame `index` from the server's scene (vadcli/study/page_scene.py); mirrors _draw_scene
+  // in vadcli/render/vacuumbot.py: the same layout, sizes and colours, drawn at its supersampled scale.
+  function drawVacuumBot(ctx, scene, index) {
+    const g = scene.geometry, c = scene.colours, ss = g.supersample;
+    const width = scene.width * ss, height = scene.height * ss;
+    const band = Math.max(16, pyRound(scene.height * g.band_share)) * ss;
+    const floor = height - Math.max(8, pyRound(scene.height * 0.08)) * ss;
+    const x0 = scene.view[0], x1 = scene.view[1];
+    const s = Math.min(width / (x1 - x0), (floor - band) / g.view_height);
+    const left = (width - (x1 - x0) * s) / 2 - x0 * s;
+    const point = (x, y) => [left + s * x, floor - s * y];
+    ctx.setTransform(1 / ss, 0, 0, 1 / ss, 0.5 / ss, 0.5 / ss);
+    rect(ctx, 0, 0, width, height, rgb(c.background));
+
+    // Ground and floor line (Pillow's level line of width w covers w rows from floor - (w - 1) // 2).
+    rect(ctx, 0, floor, width, height, rgb(c.ground));
+    const floorWidth = Math.max(2, pyRound(2.5 * s)), floorTop = floor - Math.floor((floorWidth - 1) / 2);
+    rect(ctx, 0, floorTop, width, floorTop + floorWidth - 1, rgb(c.floor));
+
+    // Dust: a blob sitting on the floor with two specks beside it.
+    const [cx, cy] = point(scene.dust_x, g.dust_radius * 0.8);
+    const r = Math.max(3 * ss, g.dust_radius * s);
+    ellipse(ctx, cx - r, cy - r * 0.8, cx + r, cy + r * 0.8, rgb(c.dust));
+    [[-1.6, -0.1, 0.35], [1.5, -0.3, 0.28]].forEach(([dx, dy, rr]) => {
+      ellipse(ctx, cx + dx * r - rr * r, cy - dy * r - rr * r, cx + dx * r + rr * r, cy - dy * r + rr * r, rgb(c.dust));
+    });
+
+    // Trace of the cart's centre so far (the waypoints before now, then where it is now).
+    const t = scene.times[index], state = scene.states[index];
+    const path = [];
+    scene.waypoint_times.forEach((time, i) => {
+      if (time < t) path.push(point(scene.waypoint_states[i][0], scene.waypoint_states[i][2] + g.cart_height / 2));
+    });
+    path.push(point(state[0], state[2] + g.cart_height / 2));
+    if (path.length >= 2) polyline(ctx, path, rgb(c.trace), Math.max(2, pyRound(3 * s)));
+
+    const x = state[0], theta = state[1], y = state[2];
+    const wheelBase = Math.max(y, 0);
+
+    // Shadow on the floor while airborne.
+    if (y > 1) {
+      const spread = Math.max(0.3, 1 - y / 300), half = g.cart_width / 2 * spread;
+      const [sx0, sy0] = point(x - half, 0), [sx1] = point(x + half, 0);
+      const thick = Math.max(2, 6 * spread * s);
+      ellipse(ctx, sx0, sy0 - thick, sx1, sy0 + thick, rgb(c.shadow));
+    }
+
+    // Body.
+    const [bx0, by0] = point(x - g.cart_width / 2, y + g.cart_height);
+    const [bx1, by1] = point(x + g.cart_width / 2, y + g.body_clearance);
+    const edge = Math.max(2, pyRound(2.5 * s));
+    roundedRect(ctx, bx0, by0, bx1, by1, 18 * s, rgb(c.cart_edge));
+    roundedRect(ctx, bx0 + edge, by0 + edge, bx1 - edge, by1 - edge, Math.max(1, 18 * s - edge), rgb(c.cart));
+    const stripeTop = point(0, y + 58)[1], stripeBottom = point(0, y + 48)[1];
+    rect(ctx, bx0 + edge, stripeTop, bx1 - edge, stripeBottom, rgb(c.stripe));
+
+    // Wheels in front of the body.
+    const wr = g.wheel_radius * s;
+    [-1, 1].forEach((side) => {
+      const [wx, wy] = point(x + side * g.wheel_offset, wheelBase + g.wheel_radius);
+      ellipse(ctx, wx - wr, wy - wr, wx + wr, wy + wr, rgb(c.wheel));
+      const hub = wr * 0.38;
+      ellipse(ctx, wx - hub, wy - hub, wx + hub, wy + hub, rgb(c.hub));
+    });
+
+    // Telescoping arm: a thick sleeve from the pivot, a thinner rod out to the tip, a nozzle.
+    const pivot = point(x, y + g.arm_pivot_height);
+    const [tipX, tipY] = scene.tips[index];
+    const tip = point(tipX, tipY);
+    const extension = Math.hypot(tipX - x, tipY - (y + g.arm_pivot_height));
+    const sleeve = Math.min(g.sleeve_length, extension);
+    const sleeveEnd = point(x + sleeve * Math.cos(theta), y + g.arm_pivot_height - sleeve * Math.sin(theta));
+    polyline(ctx, [pivot, tip], rgb(c.arm_inner), Math.max(2, pyRound(7 * s)));
+    polyline(ctx, [pivot, sleeveEnd], rgb(c.arm), Math.max(3, pyRound(13 * s)));
+    const nozzle = Math.max(2, 7 * s);
+    ellipse(ctx, tip[0] - nozzle, tip[1] - nozzle, tip[0] + nozzle, tip[1] + nozzle, rgb(c.arm));
+    const joint = Math.max(2, 9 * s);
+    ellipse(ctx, pivot[0] - joint, pivot[1] - joint, pivot[0] + joint, pivot[1] + joint, rgb(c.joint));
+
+    // The caption band with the time on its right (vadcli.render.common.draw_caption_band).
+    rect(ctx, 0, 0, width, band, rgb(c.band));
+    ctx.font = Math.max(8, pyRound(band * 0.55)) + "px sans-serif";
+    ctx.textBaseline = "middle";
+    const label = "t = " + t.toFixed(2).padStart(5, " ") + " s";
+    ctx.fillStyle = rgb(c.band_text);
+    ctx.fillText(label, width - band * 0.35 - ctx.measureText(label).width, band / 2);
+    ctx.setTransform(1, 0, 0, 1, 0, 0);
+  }
+  const pageDrawers = { vacuumbot: drawVacuumBot };
+
   // ------------------------------------------------------------------ the motion player (canvas)
+  // A robot the page draws itself (meta.scene) needs only the JSON; any other is a PNG sheet of frames.
   const motions = new Map();
   function loadMotion(uid) {
     if (!uid) return null;
     if (!motions.has(uid)) {
       const promise = api("/motion/" + uid + ".json").then((meta) => {
+        if (meta.scene && pageDrawers[meta.scene.drawer]) return { meta: meta, image: null, scene: meta.scene };
         if (!meta.drawn) return { meta: meta, image: null };
         return new Promise((resolve, reject) => {
           const image = new Image();
@@ -85,6 +220,12 @@
     draw(index) {
       const ctx = this.canvas.getContext("2d");
       const meta = this.motion.meta;
+      if (this.motion.scene) {
+        pageDrawers[this.motion.scene.drawer](ctx, this.motion.scene, index);
+        this.canvas.dataset.drawer = "page";
+        return;
+      }
+      this.canvas.dataset.drawer = this.motion.image ? "sheet" : "none";
       if (!this.motion.image) {
         ctx.fillStyle = "#f4f1ea"; ctx.fillRect(0, 0, meta.width, meta.height);
         ctx.fillStyle = "#333"; ctx.fillText("no animation for this robot", 20, 40);
