@@ -114,10 +114,13 @@ class SimulatedParticipant:
             uid = uid.replace("-repeat", "")
             if uid in self._fetched:
                 continue
-            for suffix in (".json", ".png"):
-                reply = self.http.get(f"{self.page}/motion/{uid}{suffix}")
-                if reply.status_code != 200:
-                    raise RuntimeError(f"motion {uid}{suffix}: {reply.status_code}")
+            reply = self.http.get(f"{self.page}/motion/{uid}.json")
+            if reply.status_code != 200:
+                raise RuntimeError(f"motion {uid}.json: {reply.status_code}")
+            if reply.json().get("scene") is None:  # as the page: a sheet only where it cannot draw the robot
+                sheet = self.http.get(f"{self.page}/motion/{uid}.png")
+                if sheet.status_code != 200:
+                    raise RuntimeError(f"motion {uid}.png: {sheet.status_code}")
             self._fetched.add(uid)
 
     def post(self, path: str, body: dict[str, Any], *, timed: bool = False) -> dict[str, Any]:

@@ -48,16 +48,14 @@ drawn when asked, so this only ever saves time)."""
 
 
 def _start_worker(study: str | None = None) -> None:
-    """A pool process's start: lower priority, one thread for torch and BLAS, and the heavy modules
-    imported and run once (torch's first training step and the first plan are far slower than the next
-    ones), so that the first participant's job does not pay for them."""
+    """A pool process's start: lower priority, one thread for BLAS (and for torch, should a job fall back
+    to it), and the modules a job needs imported and run once (the first training step and the first
+    plan are slower than the next ones), so that the first participant's job does not pay for them.
+    Training (in C) and VacuumBot's planner need no torch; it is not imported here."""
     for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
         os.environ[name] = "1"
     with contextlib.suppress(OSError):  # not allowed here: the pool still works, at the server's priority
         os.nice(WORKER_NICENESS)
-    import torch
-
-    torch.set_num_threads(1)
     if study is not None:
         warm_up(Path(study))
 
