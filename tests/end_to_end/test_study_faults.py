@@ -99,3 +99,39 @@ def test_many_participants_at_once_lose_and_duplicate_nothing(tmp_path: Path) ->
     assert result["lost"] == 0 and result["duplicated"] == 0
     # per participant: 2 + 2 queries, the attention check twice, and 4 evaluation answers
     assert result["answers"] == 8 * (2 + 2 + 2 + 4)
+
+
+def _children(pid: int) -> set[int]:
+    found: set[int] = set()
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        text = (task / "children").read_text().split()
+        found.update(int(child) for child in text)
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except FileNotFoundError:
+        return False
+    return state != "Z"
+
+
+def test_the_pool_processes_end_with_a_killed_server(tmp_path: Path) -> None:
+    folder = tmp_path / "study"
+    assert vad("study", "init", str(folder), *INIT[:-2], "--workers", "2").returncode == 0
+    server = start_server(folder, free_port())
+    deadline = time.monotonic() + 60
+    workers: set[int] = set()
+    while len(workers) < 2 and time.monotonic() < deadline:  # the pool starts (and warms) its processes
+        workers = {
+            pid for pid in _children(server.pid) if "spawn_main" in Path(f"/proc/{pid}/cmdline").read_text()
+        }
+        time.sleep(0.2)
+    assert len(workers) >= 2
+    os.kill(server.pid, signal.SIGKILL)
+    server.wait(30)
+    deadline = time.monotonic() + 20
+    while any(_alive(pid) for pid in workers) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not [pid for pid in workers if _alive(pid)]  # none outlives the server

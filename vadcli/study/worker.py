@@ -56,8 +56,22 @@ def _start_worker(study: str | None = None) -> None:
         os.environ[name] = "1"
     with contextlib.suppress(OSError):  # not allowed here: the pool still works, at the server's priority
         os.nice(WORKER_NICENESS)
+    threading.Thread(target=_exit_with_server, args=(os.getppid(),), daemon=True).start()
     if study is not None:
         warm_up(Path(study))
+
+
+def _exit_with_server(server: int) -> None:
+    """End this pool process once the server that started it is gone (stopped with a signal, killed
+    with -9, crashed): the process is then adopted by another, so its parent changes. Without this, a
+    worker in the middle of a job outlived the server and kept a core busy."""
+    while os.getppid() == server:
+        time.sleep(PARENT_CHECK_S)
+    os._exit(0)
+
+
+PARENT_CHECK_S = 0.5
+"""How often a pool process checks that its server is still there."""
 
 
 def warm_up(study: Path) -> dict[str, Any]:
