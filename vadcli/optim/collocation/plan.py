@@ -159,16 +159,24 @@ def _plan_in_processes(
     workers: int,
     progress: Callable[[int, int], None] | None,
 ) -> list[Trajectory]:
-    """The batch split by grid size into ``workers`` groups of about equal solves (the largest grid
-    first to the emptiest group), each planned by ``_plan_here`` in a forked child with its own cache;
-    results come back in the order of ``tasks``."""
+    """The batch split by grid size into ``workers`` groups of about equal work (each grid's builds and
+    solves, the costliest first to the least loaded group), each planned by ``_plan_here`` in a forked
+    child with its own cache; results come back in the order of ``tasks``."""
     by_grid: dict[int, list[int]] = {}
     for index, task in enumerate(tasks):
         robot.validate_task(task)
         by_grid.setdefault(robot.intervals(task), []).append(index)
+
+    def work(steps: int, indices: list[int]) -> float:
+        # a grid's two NLP builds cost about what two trajectories' solves do; both grow with K
+        return steps * (BUILD_COST_IN_SOLVES + len(indices))
+
     groups: list[list[int]] = [[] for _ in range(workers)]
-    for _, indices in sorted(by_grid.items(), key=lambda item: (-len(item[1]), -item[0])):
-        min(groups, key=len).extend(indices)
+    loads = [0.0] * workers
+    for steps, indices in sorted(by_grid.items(), key=lambda item: (-work(*item), -item[0])):
+        emptiest = loads.index(min(loads))
+        groups[emptiest].extend(indices)
+        loads[emptiest] += work(steps, indices)
     groups = [sorted(group) for group in groups if group]
     out: list[Trajectory | None] = [None] * len(tasks)
     done = 0
@@ -189,6 +197,11 @@ def _plan_in_processes(
         _FORKED_BATCH = None
     return [trajectory for trajectory in out if trajectory is not None]
 
+
+BUILD_COST_IN_SOLVES = 2.0
+"""A grid's base and style NLP builds, in units of one trajectory's base + style solves (measured on
+the release grids with a trained model, quiet: medians 1.1 s for a grid's two builds, 0.6 s for a
+trajectory's two solves)."""
 
 _FORKED_BATCH: tuple[CollocationRobot, list[Task], list[StyleTerm | None], CollocationOptions] | None = None
 """The batch being split, set by the parent just before it forks its children."""
