@@ -148,3 +148,18 @@ def _robot():  # type: ignore[no-untyped-def]
     from robots.vacuumbot import VacuumBot
 
     return VacuumBot()
+
+
+def test_squared_distances_are_the_broadcast_sum_bit_for_bit() -> None:
+    from lexicon import emotive_points, load_lexicon
+    from vadcli.commands.query import QueryOptions
+    from vadcli.queries import squared_distances
+
+    points = emotive_points(load_lexicon(QueryOptions().lexicon), 0.7)
+    rng = np.random.default_rng(5)
+    for count in (1, 7, 64):
+        centres = rng.uniform(-1.0, 1.0, (count, 3))
+        expected = ((points[:, None, :] - centres[None]) ** 2).sum(-1)
+        found = squared_distances(points, centres)
+        assert found.shape == (len(points), count) and np.array_equal(found, expected)
+        assert np.array_equal(found.argmin(1), expected.argmin(1))
