@@ -1,6 +1,6 @@
 """`vad query` against the authors' release, as whole cold processes timed from start to exit, interleaved.
 
-The speed issue's targets: a cold ``vad query --batch 6`` at least 50x faster than the release planning the
+The targets: a cold ``vad query --batch 6`` at least 50x faster than the release planning the
 same six VacuumBot queries, and a cold ``vad query --robot cassie --batch 3`` at least 20x faster than the
 release planning three Cassie trajectories. Each round runs release, vad, release, vad (VacuumBot, then
 Cassie), so a change in the machine's load reaches both sides alike; the table gives medians over the
@@ -65,7 +65,7 @@ from rich.table import Table
 
 DRIVER = Path(__file__).with_name("release_driver.py")
 WORKS = {"vacuumbot": 6, "cassie": 3}
-"""Robot and batch size of each comparison (the speed issue's)."""
+"""Robot and batch size of each comparison (the project's speed targets)."""
 TARGET_RATIO = {"vacuumbot": 50.0, "cassie": 20.0}
 
 
