@@ -21,19 +21,13 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
+from benchmarks.run import load_average
+
 CASES = (
     ("ours, 80 labels", "ours", 1),
     ("SEP-ALL, 6 networks x 80 cost labels", "sep-all", 1),
     ("ours, ensemble K = 5 (bootstrap)", "ours", 5),
 )
-
-
-def _load() -> str:
-    try:
-        with open("/proc/loadavg") as handle:
-            return handle.read().split()[0]
-    except OSError:
-        return "unknown"
 
 
 def _labelled_rounds(rounds: int, seed: int) -> list[Any]:
@@ -50,33 +44,13 @@ def _labelled_rounds(rounds: int, seed: int) -> list[Any]:
 
 def _predictions(model: Any, features: list[np.ndarray]) -> np.ndarray:
     """Every network's output on the held-out features, stacked (VAD for ours, o for SEP)."""
-    from vadcli.model.native_train import flatten
-    from vadcli.model.network import Architecture, pad_arrays
+    from vadcli.model.network import Architecture, forward, pad_arrays
 
     architecture = Architecture.from_dict(dict(model.architecture))
     batch, mask = pad_arrays(features)
-    out = []
-    for weights in model.networks.values():
-        out.append(_forward(architecture, flatten(architecture, [weights])[0], batch, mask))
-    return np.stack(out)
-
-
-def _forward(architecture: Any, vector: np.ndarray, batch: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    from vadcli.model.native_train import unflatten
-
-    w = unflatten(architecture, vector)
-    pre = batch @ w["waypoint.weight"].T + w["waypoint.bias"]
-    h = np.where(pre > 0, pre, np.expm1(np.minimum(pre, 0)))
-    m = mask[..., None]
-    mean = (h * m).sum(1) / m.sum(1)
-    masked = np.where(m, h, -np.inf)
-    top = masked.max(1)
-    lse = top + np.log(np.exp(masked - top[:, None]).sum(1))
-    z = np.concatenate([mean, lse], -1) @ w["hidden.weight"].T + w["hidden.bias"]
-    if "head.weight" not in w:
-        return z
-    r = np.where(z > 0, z, np.expm1(np.minimum(z, 0)))
-    return np.tanh(r @ w["head.weight"].T + w["head.bias"])
+    return np.stack(
+        [forward(architecture, dict(weights), batch, mask) for weights in model.networks.values()]
+    )
 
 
 def run(repeats: int = 3, console: Console | None = None) -> None:
@@ -94,8 +68,8 @@ def run(repeats: int = 3, console: Console | None = None) -> None:
     sessions = _labelled_rounds(4, seed=0)
     held = [item.features for s in _labelled_rounds(2, seed=7) for item in s.trajectories]
     table = Table(
-        title=f"Training on 80 labels, compiled vs torch (load {_load()} at start; medians of {repeats}; "
-        "CPU s = this process's CPU time)"
+        title=f"Training on 80 labels, compiled vs torch (load {load_average()} at start; "
+        f"medians of {repeats}; CPU s = this process's CPU time)"
     )
     for column in (
         "case",

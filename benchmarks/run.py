@@ -24,7 +24,7 @@ RELEASE_SECONDS_PER_TRAJECTORY = 7.0
 """The authors' release, measured on one core of this kind of machine (anchor study §2.4)."""
 
 
-def _load() -> str:
+def load_average() -> str:
     """The 1-minute load average (2 means both cores of the benchmark machine busy)."""
     try:
         with open("/proc/loadavg") as handle:
@@ -217,7 +217,7 @@ def bench_vacuumbot_loop(repeats: int, console: Console) -> None:
     times: dict[tuple[str, int], list[tuple[float, float]]] = {
         (name, n): [] for name in loops for n in (1, 20)
     }
-    console.print(f"[dim]load average before: {_load()}[/dim]")
+    console.print(f"[dim]load average before: {load_average()}[/dim]")
     for run in range(repeats):
         for count in (1, 20):
             tasks, terms = _requests(robot, model, count, seed=11 + run)
@@ -239,7 +239,7 @@ def bench_vacuumbot_loop(repeats: int, console: Console) -> None:
             f"{1000 * median / count:.1f}",
         )
     console.print(table)
-    console.print(f"[dim]load average after: {_load()}[/dim]")
+    console.print(f"[dim]load average after: {load_average()}[/dim]")
 
 
 def bench_vacuumbot_quality(console: Console, tasks_per_emotion: int = 8) -> None:
@@ -276,7 +276,7 @@ def bench_vacuumbot_quality(console: Console, tasks_per_emotion: int = 8) -> Non
     ):
         table.add_column(column, justify="right")
     loops = PLANNER_LOOPS[:2] if native.LIBRARY is not None else PLANNER_LOOPS[2:]
-    console.print(f"[dim]load average before: {_load()}[/dim]")
+    console.print(f"[dim]load average before: {load_average()}[/dim]")
     for model_name, model in models:
         batch = [task for task in tasks for _ in EVALUATION_EMOTIONS]
         terms = [
