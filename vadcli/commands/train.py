@@ -45,6 +45,7 @@ from vadcli.errors import InvalidInputError, InvalidOptionError, PreconditionErr
 from vadcli.model import native_train
 from vadcli.model.network import Architecture
 from vadcli.model.records import METHODS, default_architecture, ensemble_members, member_name
+from vadcli.model.records import initial_weights as seeded_weights  # torch's init under manual_seed
 from vadcli.registry import load_robot
 from vadcli.seeding import child_seed, stream
 from vadcli.session.model import ModelRecord, Session, merge_sessions
@@ -295,13 +296,6 @@ def initial_weights(
         seeded_weights(architecture, child_seed(options.seed, "network-init", index))
         for index in range(len(jobs))
     ]
-
-
-def seeded_weights(architecture: Architecture, seed: int) -> dict[str, np.ndarray]:
-    """The weights ``StyleNet(architecture)`` draws after ``torch.manual_seed(seed)``, without torch."""
-    from vadcli.model.records import initial_weights
-
-    return initial_weights(architecture, seed)
 
 
 def _train_one_by_one(
