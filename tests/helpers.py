@@ -82,3 +82,21 @@ def teach(rounds: int, batch: int, seed: int = 0, **plan: int) -> tuple[list[Ses
         model = trained.model
     assert trained is not None
     return sessions, trained
+
+
+def with_target_names(session: Session, names: list[str]) -> Session:
+    """The session's trajectories as if queried for the named emotions (round 0, seed 1), labels kept."""
+    items = [
+        StoredTrajectory(
+            trajectory=t.trajectory,
+            features=t.features,
+            origin=t.origin,
+            round=0,
+            seed=1,
+            target_name=name,
+            uid=t.uid,
+        )
+        for t, name in zip(session.trajectories, names, strict=True)
+    ]
+    out = Session(robot=session.robot, robot_spec=session.robot_spec).with_trajectories(items)
+    return out.with_labels(session.labels)

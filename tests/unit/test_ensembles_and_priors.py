@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from tests.helpers import small_session
+from tests.helpers import small_session, with_target_names
 from vadcli.commands import query, train
 from vadcli.commands.train import TrainOptions, fit_network
 from vadcli.console import NULL_REPORTER
@@ -16,26 +16,8 @@ from vadcli.model.records import ensemble_members, ensemble_size, predict, predi
 from vadcli.model.style_net import Architecture, StyleNet, pad_features
 from vadcli.queries import Uncertainty, coverage_cost, point_weights, select_targets, uncertainty_at
 from vadcli.session.io import read_session, write_session
-from vadcli.session.model import Session
 
 ARCH = Architecture(feature_dim=8, waypoint_hidden=8, trajectory_hidden=16)
-
-
-def _named(session: Session, names: list[str]) -> Session:
-    items = [
-        type(t)(
-            trajectory=t.trajectory,
-            features=t.features,
-            origin=t.origin,
-            round=0,
-            seed=1,
-            target_name=n,
-            uid=t.uid,
-        )
-        for t, n in zip(session.trajectories, names, strict=True)
-    ]
-    out = Session(robot=session.robot, robot_spec=session.robot_spec).with_trajectories(items)
-    return out.with_labels(session.labels)
 
 
 def test_stacked_forward_is_each_network_forward() -> None:
@@ -144,7 +126,7 @@ def test_ensemble_members_survive_the_session_file(tmp_path) -> None:  # type: i
 
 
 def test_batched_sep_trains_each_emotion_on_its_own_queries() -> None:
-    session = _named(small_session(3), ["joy", "sadness", "joy"])
+    session = with_target_names(small_session(3), ["joy", "sadness", "joy"])
     options = {"method": "sep", "evaluation_emotions": 4, "iterations": 300}
     batched = train.run([session], TrainOptions(**options)).model  # type: ignore[arg-type]
     sequential = train.run([session], TrainOptions(**options, batched=False)).model  # type: ignore[arg-type]
@@ -192,7 +174,7 @@ def test_a_prior_starts_adaptation_and_head_keeps_the_trunk() -> None:
     assert distance(tuned) < distance(free)  # the pull keeps the adapted model near the prior
     assert tuned.training["prior"]["sha256"] == prior.sha256
     sep = train.run(
-        [_named(small_session(2), ["joy", "joy"])], TrainOptions(method="sep", iterations=50)
+        [with_target_names(small_session(2), ["joy", "joy"])], TrainOptions(method="sep", iterations=50)
     ).model
     assert sep is not None
     with pytest.raises(InvalidInputError, match="prior"):

@@ -6,13 +6,12 @@ import numpy as np
 import pytest
 import torch
 
-from tests.helpers import small_session, teach
+from tests.helpers import small_session, teach, with_target_names
 from vadcli.commands import train
 from vadcli.errors import InvalidOptionError, PreconditionError
 from vadcli.model.records import predict, untrained_model
 from vadcli.model.style_net import Architecture, StyleNet, pad_features, weights_hash
 from vadcli.queries import coverage_cost, select_targets
-from vadcli.session.model import Session
 
 ARCH = Architecture(feature_dim=8, waypoint_hidden=8, trajectory_hidden=16)
 
@@ -97,24 +96,7 @@ def test_training_needs_labels_and_is_deterministic() -> None:
 
 
 def test_sep_and_sep_all_train_one_cost_network_per_emotion() -> None:
-    session = small_session(3)
-    items = [
-        type(t)(
-            trajectory=t.trajectory,
-            features=t.features,
-            origin=t.origin,
-            round=0,
-            seed=1,
-            target_name=name,
-            uid=t.uid,
-        )
-        for t, name in zip(session.trajectories, ["joy", "sadness", "joy"], strict=True)
-    ]
-    named = (
-        Session(robot=session.robot, robot_spec=session.robot_spec)
-        .with_trajectories(items)
-        .with_labels(session.labels)
-    )
+    named = with_target_names(small_session(3), ["joy", "sadness", "joy"])
     sep = train.run([named], train.TrainOptions(method="sep", evaluation_emotions=2, iterations=200)).model
     sep_all = train.run(
         [named], train.TrainOptions(method="sep-all", evaluation_emotions=2, iterations=200)
