@@ -62,27 +62,6 @@ MEASURE = """([previous]) => {
 }"""
 
 
-class PageLikeParticipant(SimulatedParticipant):
-    """A simulated participant that fetches a motion as the page now does: the JSON, and the PNG sheet
-    only where the JSON has no ``scene`` (VacuumBot's page draws its motions itself)."""
-
-    def fetch_motions(self, *uids: str | None) -> None:
-        for uid in uids:
-            if not self.motions or not uid:
-                continue
-            uid = uid.replace("-repeat", "")
-            if uid in self._fetched:
-                continue
-            reply = self.http.get(f"{self.page}/motion/{uid}.json")
-            if reply.status_code != 200:
-                raise RuntimeError(f"motion {uid}.json: {reply.status_code}")
-            if reply.json().get("scene") is None:
-                sheet = self.http.get(f"{self.page}/motion/{uid}.png")
-                if sheet.status_code != 200:
-                    raise RuntimeError(f"motion {uid}.png: {sheet.status_code}")
-            self._fetched.add(uid)
-
-
 def run_browser(
     queries: int = 10, others: int = 0, think_s: float = 1.5, workers: int = 2, headless: bool = True
 ) -> dict[str, Any]:
@@ -107,7 +86,7 @@ def run_browser(
     load_during: list[float] = []
     try:
         wait_until_warm(folder, port)
-        crowd = [PageLikeParticipant(base, folder, think_s, seed, motions=True) for seed in range(others)]
+        crowd = [SimulatedParticipant(base, folder, think_s, seed, motions=True) for seed in range(others)]
         threads = [threading.Thread(target=person.run, daemon=True) for person in crowd]
         for thread in threads:
             thread.start()
