@@ -29,6 +29,7 @@ from vadcli.cli_common import (
     Dust,
     Goal,
     Output,
+    PlanWith,
     Quiet,
     Seed,
     Start,
@@ -138,6 +139,7 @@ def query(
     alpha: Alpha = defaults.ALPHA,
     style_iterations: StyleIterations = defaults.STYLE_ITERATIONS,
     base_iterations: BaseIterations = defaults.BASE_ITERATIONS,
+    plan_with: PlanWith = "first",
     lexicon: Annotated[str | None, typer.Option(help="Lexicon for the emotive distribution.")] = None,
     seed: Seed = 0,
     as_json: AsJson = False,
@@ -148,7 +150,7 @@ def query(
 
     check_seed(seed)
     check_robot(robot)
-    settings = plan_settings(alpha, base_iterations, style_iterations)
+    settings = plan_settings(alpha, base_iterations, style_iterations, plan_with)
     inputs = [*(labels or []), *([model] if model else [])]
     check_output(output, inputs, as_json)
     from vadcli.commands.query import QueryOptions, run
@@ -425,6 +427,7 @@ def generate(
     alpha: Alpha = defaults.ALPHA,
     base_iterations: BaseIterations = defaults.BASE_ITERATIONS,
     style_iterations: StyleIterations = defaults.STYLE_ITERATIONS,
+    plan_with: PlanWith = "first",
     gif: Annotated[
         Path | None, typer.Option(help="Also write an animated GIF of the first trajectory.")
     ] = None,
@@ -436,7 +439,7 @@ def generate(
     quiet: Quiet = False,
 ) -> None:
     """Optimise trajectories for a target emotion with a trained style model."""
-    settings = plan_settings(alpha, base_iterations, style_iterations)
+    settings = plan_settings(alpha, base_iterations, style_iterations, plan_with)
     check_output(output, [model], as_json)
     from vadcli.commands.generate import GenerateOptions, resolve_target, run
 

@@ -36,6 +36,14 @@ Seed = Annotated[int, typer.Option("--seed", help="Seed of every random choice (
 Alpha = Annotated[float, typer.Option(help="Style weight against the base cost (in the robot's unit).")]
 BaseIterations = Annotated[int, typer.Option(help="Iteration cap of the base solve.")]
 StyleIterations = Annotated[int, typer.Option(help="Iteration cap of the style solve.")]
+PlanWith = Annotated[
+    str,
+    typer.Option(
+        help="With an ensemble model (vad train --ensemble K): plan with member 0 (first), the "
+        "members' mean VAD (mean) or the members' mean cost (expected: also avoids motions they "
+        "disagree about)."
+    ),
+]
 Start = Annotated[float | None, typer.Option(help="VacuumBot start x (px), with --dust.")]
 Dust = Annotated[float | None, typer.Option(help="VacuumBot dust x (px), with --start.")]
 Goal = Annotated[str | None, typer.Option(help="Cassie goal X,Y (m), with --cones.")]
@@ -60,10 +68,17 @@ def check_robot(name: str | None) -> str | None:
     return check_robot_name(name)
 
 
-def plan_settings(alpha: float, base_iterations: int, style_iterations: int) -> PlanSettings:
+def plan_settings(
+    alpha: float, base_iterations: int, style_iterations: int, plan_with: str = "first"
+) -> PlanSettings:
     from vadcli.planning import PlanSettings
 
-    return PlanSettings(alpha=alpha, base_iterations=base_iterations, style_iterations=style_iterations)
+    return PlanSettings(
+        alpha=alpha,
+        base_iterations=base_iterations,
+        style_iterations=style_iterations,
+        plan_with=plan_with,
+    )
 
 
 def explicit_task(robot: str, pairs: Sequence[str] | None = None, **values: Any) -> Task | None:

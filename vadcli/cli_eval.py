@@ -18,6 +18,7 @@ from vadcli.cli_common import (
     Alpha,
     AsJson,
     BaseIterations,
+    PlanWith,
     Quiet,
     Seed,
     StyleIterations,
@@ -216,6 +217,7 @@ def experiment(
         str, typer.Option(help="How query targets are chosen (eval: the N emotions, as the paper).")
     ] = "eval",
     ensemble: Annotated[int, typer.Option(help="Style networks K trained together (ours).")] = 1,
+    plan_with: PlanWith = "first",
     pool: Annotated[
         int,
         typer.Option(
@@ -295,7 +297,7 @@ def experiment(
             batch=batch,
             tasks=tasks,
             reuse=reuse,
-            plan=plan_settings(alpha, base_iterations, style_iterations),
+            plan=plan_settings(alpha, base_iterations, style_iterations, plan_with),
             train_iterations=train_iterations,
             train_l1=l1,
             teacher=teacher,

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 from vadcli import defaults
@@ -44,8 +44,17 @@ class PlanSettings:
     """Iteration cap of the base solve (no style)."""
     style_iterations: int = defaults.STYLE_ITERATIONS
     """Iteration cap of the style solve, warm-started from the base solve."""
+    plan_with: str = "first"
+    """Which networks of an ensemble model the style cost uses (``records.PLAN_WITH``: member 0, the
+    members' mean VAD, or the members' mean cost); a single network plans alone whatever this says."""
 
     def __post_init__(self) -> None:
+        from vadcli.model.records import PLAN_WITH
+
+        if self.plan_with not in PLAN_WITH:
+            raise InvalidOptionError(
+                f"--plan-with must be one of {', '.join(PLAN_WITH)}, got {self.plan_with!r}"
+            )
         if not (math.isfinite(self.alpha) and self.alpha >= 0):
             raise InvalidOptionError(f"--alpha must be a non-negative number, got {self.alpha}")
         for name in ("base_iterations", "style_iterations"):
@@ -92,11 +101,15 @@ def plan(
     robot_model = entry.load()
     for request in requests:
         robot_model.validate_task(request.task)
-    terms = style_terms(entry, model, [r.target for r in requests], settings.alpha)
+    terms = style_terms(entry, model, [r.target for r in requests], settings.alpha, settings.plan_with)
+    members = max((term.architecture.members for term in terms), default=1)
     tasks = [r.task for r in requests]
     with report.progress(description, total=max(len(tasks), 1)) as bar:
         batch = _Batch(robot_model, list(tasks), list(terms), settings, bar.update)
         trajectories = _PLANNERS[entry.planner](batch)
+    if members > 1:  # recorded only where an ensemble planned, so other outputs stay as they were
+        planned = {"plan_with": settings.plan_with, "ensemble_members": members}
+        trajectories = [replace(t, meta={**t.meta, **planned}) for t in trajectories]
     items = [
         StoredTrajectory(
             trajectory=trajectory,
@@ -120,13 +133,18 @@ def plan(
 
 
 def style_terms(
-    entry: RobotEntry, model: ModelRecord, targets: Sequence[QueryTarget], alpha: float
+    entry: RobotEntry,
+    model: ModelRecord,
+    targets: Sequence[QueryTarget],
+    alpha: float,
+    plan_with: str = "first",
 ) -> list[StyleTerm]:
-    """The style term of each target (α in the robot's unit)."""
+    """The style term of each target (α in the robot's unit; an ensemble's members as ``plan_with``
+    says, ``vadcli.model.records.PLAN_WITH``)."""
     from vadcli.model.records import style_term
 
     weight = alpha * entry.alpha_unit
-    return [style_term(model, target.vad, weight, target.name) for target in targets]
+    return [style_term(model, target.vad, weight, target.name, plan_with) for target in targets]
 
 
 def failed(items: Sequence[StoredTrajectory]) -> list[int]:

@@ -168,8 +168,11 @@ void vb_backward(int64_t cotangents, int64_t batch, int64_t steps, const double 
  * The style network (vadcli/model/style_net.py): per waypoint h = elu(W1 f + b1); pooled
  * z = W2 [mean h; logsumexp h] + b2; kind 1 ("vad"): out = tanh(W3 elu(z) + b3), cost mean_d (out - e)^2;
  * kind 2 ("cost"): cost mean(z^2); kind 0: no style term. Weights are one flat array in the order
- * W1 (H1, F), b1, W2 (H2, 2 H1), b2[, W3 (3, H2), b3]. Features of waypoint n (1..T): the state scaled
- * by the state box, dust / world width, dt (F = 8).
+ * W1 (H1, F), b1, W2 (H2, 2 H1), b2[, W3 (3 M, H2), b3]. Features of waypoint n (1..T): the state scaled
+ * by the state box, dust / world width, dt (F = 8). A kind "vad" network may be a stacked ensemble of
+ * M members (vadcli.model.network.stack_members): its 3 M outputs are the members' VADs f_k, and the
+ * cost is mean_d (mean_k f_k,d - e_d)^2 (combine 0) or mean_k mean_d (f_k,d - e_d)^2 (combine 1).
+ * The network block (spec) is [kind, features, H1, H2, M, combine].
  *
  * config (doubles): [0] nominal dt, [1] log dt low, [2] log dt high, [3..5] control time exponents,
  *   [6..8] success projection weights, [9] learning rate, [10] dt learning rate, [11] penalty,
@@ -178,10 +181,11 @@ void vb_backward(int64_t cotangents, int64_t batch, int64_t steps, const double 
  * Each trajectory b runs alone (Adam's steps are per parameter, so results do not depend on the batch):
  * its first horizons[b] steps are active, the rest of the (B, T, 3) control arrays is padding.
  */
-#define MAX_HIDDEN 64
+#define MAX_HIDDEN 128
+#define MAX_MEMBERS 16
 
 typedef struct {
-    int64_t kind, features, h1, h2;
+    int64_t kind, features, h1, h2, members, combine;
     const double *w1, *b1, *w2, *b2, *w3, *b3;
 } net_t;
 
@@ -194,7 +198,7 @@ typedef struct {
 typedef struct {
     /* per-trajectory workspace, sized for T steps */
     double *states, *applied, *cot, *grad_applied, *grad_g, *pre1, *h, *soft;
-    double total[MAX_HIDDEN], z[MAX_HIDDEN], r[MAX_HIDDEN], out[3];
+    double total[MAX_HIDDEN], z[MAX_HIDDEN], r[MAX_HIDDEN], out[3 * MAX_MEMBERS];
     step_t *tape;
 } work_t;
 
@@ -207,15 +211,20 @@ static int net_from(const int64_t *spec, const double *weights, net_t *net)
     net->features = spec[1];
     net->h1 = spec[2];
     net->h2 = spec[3];
+    net->members = spec[4];
+    net->combine = spec[5];
     if (net->kind != 0 && (net->features != 8 || net->h1 > MAX_HIDDEN || net->h2 > MAX_HIDDEN ||
                            net->h1 < 1 || net->h2 < 1))
+        return -1;
+    if (net->members < 1 || net->members > MAX_MEMBERS || (net->kind != 1 && net->members != 1) ||
+        net->combine < 0 || net->combine > 1)
         return -1;
     net->w1 = weights;
     net->b1 = net->w1 + net->h1 * net->features;
     net->w2 = net->b1 + net->h1;
     net->b2 = net->w2 + net->h2 * 2 * net->h1;
     net->w3 = net->b2 + net->h2;
-    net->b3 = net->w3 + 3 * net->h2;
+    net->b3 = net->w3 + 3 * net->members * net->h2;
     return 0;
 }
 
@@ -329,7 +338,7 @@ static double style_forward(const problem_t *P, work_t *w, int64_t n, double dt,
         for (i = 0; i < 2 * h1; i++) a += row[i] * pooled[i];
         w->z[j] = a;
     }
-    if (net->kind == 1) {
+    if (net->kind == 1 && net->members == 1) {
         for (j = 0; j < h2; j++) w->r[j] = elu(w->z[j]);
         for (i = 0; i < 3; i++) {
             double a = net->b3[i];
@@ -338,6 +347,25 @@ static double style_forward(const problem_t *P, work_t *w, int64_t n, double dt,
             cost += (w->out[i] - target[i]) * (w->out[i] - target[i]);
         }
         cost /= 3.0;
+    } else if (net->kind == 1) {
+        const int64_t members = net->members;
+        for (j = 0; j < h2; j++) w->r[j] = elu(w->z[j]);
+        for (i = 0; i < 3 * members; i++) {
+            double a = net->b3[i];
+            for (j = 0; j < h2; j++) a += net->w3[i * h2 + j] * w->r[j];
+            w->out[i] = tanh(a);
+        }
+        for (i = 0; i < 3; i++) {
+            double m = 0.0;
+            for (k = 0; k < members; k++) {
+                const double d = w->out[3 * k + i] - target[i];
+                m += w->out[3 * k + i];
+                if (net->combine == 1) cost += d * d;
+            }
+            m /= (double)members;
+            if (net->combine == 0) cost += (m - target[i]) * (m - target[i]);
+        }
+        cost /= net->combine == 0 ? 3.0 : 3.0 * (double)members;
     } else {
         for (j = 0; j < h2; j++) cost += w->z[j] * w->z[j];
         cost /= (double)h2;
@@ -353,15 +381,32 @@ static double style_backward(const problem_t *P, const work_t *w, int64_t n, con
     const double *params = P->params;
     const double *low = params + 9, *high = params + 15;
     const int64_t h1 = net->h1, h2 = net->h2;
-    double d_q[3], d_z[MAX_HIDDEN], d_mean[MAX_HIDDEN], d_lse[MAX_HIDDEN], d_pre[MAX_HIDDEN];
+    double d_q[3 * MAX_MEMBERS], d_z[MAX_HIDDEN], d_mean[MAX_HIDDEN], d_lse[MAX_HIDDEN], d_pre[MAX_HIDDEN];
     double grad_dt = 0.0;
     int64_t k, i, j;
-    if (net->kind == 1) {
+    if (net->kind == 1 && net->members == 1) {
         for (i = 0; i < 3; i++)
             d_q[i] = alpha * 2.0 * (w->out[i] - target[i]) / 3.0 * (1.0 - w->out[i] * w->out[i]);
         for (j = 0; j < h2; j++) {
             double a = 0.0;
             for (i = 0; i < 3; i++) a += net->w3[i * h2 + j] * d_q[i];
+            d_z[j] = a * (w->z[j] > 0 ? 1.0 : w->r[j] + 1.0);
+        }
+    } else if (net->kind == 1) {
+        const int64_t members = net->members;
+        for (i = 0; i < 3; i++) {
+            double m = 0.0;
+            for (k = 0; k < members; k++) m += w->out[3 * k + i];
+            m /= (double)members;
+            for (k = 0; k < members; k++) {
+                const double o = w->out[3 * k + i];
+                const double d = net->combine == 0 ? (m - target[i]) / (double)members : (o - target[i]) / (double)members;
+                d_q[3 * k + i] = alpha * 2.0 * d / 3.0 * (1.0 - o * o);
+            }
+        }
+        for (j = 0; j < h2; j++) {
+            double a = 0.0;
+            for (i = 0; i < 3 * members; i++) a += net->w3[i * h2 + j] * d_q[i];
             d_z[j] = a * (w->z[j] > 0 ? 1.0 : w->r[j] + 1.0);
         }
     } else {

@@ -322,13 +322,16 @@ class Rollout:
         settings: dict[str, float],
         iterations: int,
         check_every: int,
+        network_members: int = 1,
+        network_combine: str = "mean",
     ) -> dict[str, np.ndarray] | None:
         """One stage of the shooting planner (its projected-Adam loop) in C for trajectories sharing one
         style network (kind "none": no style term); None when the kernel was not built or cannot take
-        this network. ``task`` (B, 2) is ``VacuumBot.task_tensor``'s start and dust x."""
+        this network. ``task`` (B, 2) is ``VacuumBot.task_tensor``'s start and dust x; a stacked
+        ensemble's ``network_members`` and ``network_combine`` as in ``Architecture``."""
         if not native.available():
             return None
-        network = native.LoopNetwork(network_kind, network_weights)
+        network = native.LoopNetwork(network_kind, network_weights, network_members, network_combine)
         if not network.compiled():
             return None
         problem = native.LoopProblem(

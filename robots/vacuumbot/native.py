@@ -193,15 +193,21 @@ WEIGHT_ORDER = (
     "head.weight",
     "head.bias",
 )
-MAX_HIDDEN = 64
+MAX_HIDDEN = 128
+MAX_MEMBERS = 16
+COMBINE_CODES = {"mean": 0, "expected": 1}
 
 
 @dataclass(frozen=True)
 class LoopNetwork:
-    """A style network for the kernel: its kind, sizes and weights (the StyleNet parameter names)."""
+    """A style network for the kernel: its kind, sizes and weights (the StyleNet parameter names);
+    ``members`` > 1 for a stacked ensemble (``vadcli.model.network.stack_members``), whose cost
+    ``combine``s the members' VADs."""
 
     kind: str
     weights: dict[str, np.ndarray]
+    members: int = 1
+    combine: str = "mean"
 
     def _shapes(self) -> dict[str, tuple[int, ...]] | None:
         """The parameter shapes the kernel expects for these weights' sizes; None if it cannot take them."""
@@ -213,6 +219,10 @@ class LoopNetwork:
         outer = np.shape(self.weights["hidden.weight"])[0]
         if features != 8 or not (1 <= hidden <= MAX_HIDDEN and 1 <= outer <= MAX_HIDDEN):
             return None
+        if not 1 <= self.members <= MAX_MEMBERS or self.combine not in COMBINE_CODES:
+            return None
+        if self.members != 1 and self.kind != "vad":
+            return None
         shapes: dict[str, tuple[int, ...]] = {
             "waypoint.weight": (hidden, 8),
             "waypoint.bias": (hidden,),
@@ -220,11 +230,13 @@ class LoopNetwork:
             "hidden.bias": (outer,),
         }
         if self.kind == "vad":
-            shapes |= {"head.weight": (3, outer), "head.bias": (3,)}
+            outputs = 3 * self.members
+            shapes |= {"head.weight": (outputs, outer), "head.bias": (outputs,)}
         return shapes
 
     def compiled(self) -> bool:
-        """Whether the kernel takes this network (8 features, at most MAX_HIDDEN units a layer)."""
+        """Whether the kernel takes this network (8 features, at most MAX_HIDDEN units a layer and
+        MAX_MEMBERS members)."""
         if self.kind == "none":
             return True
         shapes = self._shapes()
@@ -233,18 +245,23 @@ class LoopNetwork:
         )
 
     def spec(self) -> tuple[np.ndarray, np.ndarray]:
-        """The kernel's network block: [kind, features, H1, H2] and the weights flattened in its order."""
+        """The kernel's network block: [kind, features, H1, H2, members, combine] and the weights
+        flattened in its order."""
         if self.kind == "none":
-            return np.array([0, 8, 0, 0], dtype=np.int64), np.zeros(1)
+            return np.array([0, 8, 0, 0, 1, 0], dtype=np.int64), np.zeros(1)
         if not self.compiled():
-            raise ValueError("the compiled loop takes 8 features and at most 64 hidden units a layer")
+            raise ValueError(
+                f"the compiled loop takes 8 features, at most {MAX_HIDDEN} hidden units a layer and "
+                f"{MAX_MEMBERS} members"
+            )
         hidden, outer = (
             np.shape(self.weights["waypoint.weight"])[0],
             np.shape(self.weights["hidden.weight"])[0],
         )
         names = WEIGHT_ORDER if self.kind == "vad" else WEIGHT_ORDER[:4]
         flat = np.concatenate([np.asarray(self.weights[name], dtype=np.float64).ravel() for name in names])
-        return np.array([NETWORK_KINDS[self.kind], 8, hidden, outer], dtype=np.int64), flat
+        code = [NETWORK_KINDS[self.kind], 8, hidden, outer, self.members, COMBINE_CODES[self.combine]]
+        return np.array(code, dtype=np.int64), flat
 
 
 NO_NETWORK = LoopNetwork("none", {})

@@ -19,6 +19,7 @@ import torch
 from robots.vacuumbot import VacuumBot, native
 from robots.vacuumbot.fast_rollout import fast_rollout, stage_config
 from vadcli.default_models import load_default_model
+from vadcli.model.network import Architecture, stack_members
 from vadcli.model.records import default_architecture, style_term, untrained_model
 from vadcli.model.style_net import StyleNet, StyleTerm
 from vadcli.optim.shooting import PlanOptions, plan
@@ -65,17 +66,29 @@ def sep_network(robot: VacuumBot, seed: int) -> dict[str, np.ndarray]:
     return StyleNet(default_architecture(robot, "cost")).weights()
 
 
-NETWORKS = ["trained", "untrained", "sep", "none"]
+NETWORKS = ["trained", "untrained", "sep", "none", "ensemble-mean", "ensemble-expected"]
 
 
-def network(robot: VacuumBot, which: str) -> tuple[str, dict[str, np.ndarray]]:
+def network(robot: VacuumBot, which: str) -> tuple[native.LoopNetwork, Architecture | None]:
+    """The kernel's network and the torch architecture of the same weights (None: no network)."""
+    if which.startswith("ensemble-"):
+        members = [
+            dict(load_default_model("vacuumbot").networks["vad"]),
+            dict(untrained_model(robot, seed=5).networks["vad"]),
+            dict(untrained_model(robot, seed=6).networks["vad"]),
+        ]
+        combine = which.removeprefix("ensemble-")
+        stacked, weights = stack_members(default_architecture(robot), members, combine)  # type: ignore[arg-type]
+        return native.LoopNetwork("vad", weights, 3, combine), stacked
     if which == "trained":
-        return "vad", dict(load_default_model("vacuumbot").networks["vad"])
+        weights = dict(load_default_model("vacuumbot").networks["vad"])
+        return native.LoopNetwork("vad", weights), default_architecture(robot)
     if which == "untrained":
-        return "vad", dict(untrained_model(robot, seed=5).networks["vad"])
+        weights = dict(untrained_model(robot, seed=5).networks["vad"])
+        return native.LoopNetwork("vad", weights), default_architecture(robot)
     if which == "sep":
-        return "cost", sep_network(robot, 7)
-    return "none", {}
+        return native.LoopNetwork("cost", sep_network(robot, 7)), default_architecture(robot, "cost")
+    return native.NO_NETWORK, None
 
 
 def random_problem(seed: int, which: str) -> tuple[VacuumBot, native.LoopProblem, np.ndarray]:
@@ -89,7 +102,7 @@ def random_problem(seed: int, which: str) -> tuple[VacuumBot, native.LoopProblem
     variables[:, :, 2] = np.where(rng.uniform(size=(6, steps)) > 0.7, 1.0, -0.4)
     for i, horizon in enumerate(horizons):
         variables[i, horizon:] = 0.0
-    kind, weights = network(robot, which)
+    loop_network, _ = network(robot, which)
     problem = native.LoopProblem(
         horizons=horizons,
         initial=np.stack([robot.initial_state(t) for t in tasks]),
@@ -99,14 +112,18 @@ def random_problem(seed: int, which: str) -> tuple[VacuumBot, native.LoopProblem
         alpha=np.array([1000.0, 100.0, 1.0, 1000.0, 0.0, 30.0]),
         target=rng.uniform(-1.0, 1.0, (6, 3)),
         config=stage_config(settings(robot)),
-        network=native.LoopNetwork(kind, weights),
+        network=loop_network,
         parameters=robot.parameters,
     )
     return robot, problem, variables
 
 
 def torch_objective(
-    robot: VacuumBot, problem: native.LoopProblem, variables: np.ndarray, reference: bool
+    robot: VacuumBot,
+    problem: native.LoopProblem,
+    variables: np.ndarray,
+    reference: bool,
+    architecture: Architecture | None,
 ) -> dict[str, np.ndarray]:
     """The planner's loss by torch autograd, as shooting._optimise builds it (torch.optim-free)."""
     options = OPTIONS
@@ -131,9 +148,8 @@ def torch_objective(
     states = rollout(applied, dt)
     g = robot.torch_success_error(states[:, -1], task)
     objective = robot.torch_base_cost(applied, active)
-    if problem.network.kind != "none":
-        kind = problem.network.kind
-        architecture = default_architecture(robot, kind)
+    if architecture is not None:
+        kind = architecture.kind
         net = StyleNet.from_weights(architecture, problem.network.weights)
         net.requires_grad_(False)
         target = None if kind == "cost" else torch.as_tensor(problem.target)
@@ -168,8 +184,9 @@ def assert_close(ours: np.ndarray, theirs: np.ndarray, rtol: float, name: str) -
 def test_the_compiled_objective_and_gradients_equal_torch_autograd(seed: int, which: str) -> None:
     require_kernel()
     robot, problem, variables = random_problem(seed, which)
+    _, architecture = network(robot, which)
     ours = native.objective(problem, variables)
-    theirs = torch_objective(robot, problem, variables, reference=False)
+    theirs = torch_objective(robot, problem, variables, reference=False, architecture=architecture)
     assert np.all(np.isfinite(ours["grad_variables"]))
     # The same rollout arithmetic on both sides: the rest (cost, penalty, network) agrees to 1e-10.
     for name in theirs:
@@ -181,7 +198,7 @@ def test_the_compiled_objective_and_gradients_equal_torch_autograd(seed: int, wh
         )
         assert np.abs(without["grad_variables"] - ours["grad_variables"]).max() > 1e-3
     # Against the torch reference dynamics (VacuumBot.rollout) too, to the rollout tests' tolerance.
-    reference = torch_objective(robot, problem, variables, reference=True)
+    reference = torch_objective(robot, problem, variables, reference=True, architecture=architecture)
     for name in reference:
         assert_close(ours[name], reference[name], 1e-8, name)
 

@@ -93,10 +93,16 @@ def output_from_pool(architecture: Architecture, pooled: Symbolic, weights: dict
 
 
 def cost_from_output(architecture: Architecture, output: Symbolic, target: Symbolic) -> Symbolic:
-    """mean_d (f_d - e_d)^2 (kind "vad") or mean(o^2) (kind "cost"; ``target`` unused)."""
+    """mean_d (f_d - e_d)^2 (kind "vad"; a stacked ensemble's members combined as its architecture
+    says) or mean(o^2) (kind "cost"; ``target`` unused)."""
     if architecture.kind == "cost":
         return ca.sumsqr(output) / output.shape[0]
-    return ca.sumsqr(output - target) / 3.0
+    if architecture.members == 1:
+        return ca.sumsqr(output - target) / 3.0
+    members = [output[3 * k : 3 * k + 3] for k in range(architecture.members)]
+    if architecture.combine == "mean":
+        return ca.sumsqr(sum(members[1:], members[0]) / architecture.members - target) / 3.0
+    return sum(ca.sumsqr(member - target) for member in members) / (3.0 * architecture.members)
 
 
 def casadi_style_function(architecture: Architecture, steps: int, symbolic: Any = ca.SX) -> ca.Function:

@@ -17,22 +17,36 @@ import numpy as np
 from vadcli.errors import SessionFileError
 
 NetworkKind = Literal["vad", "cost"]
+Combine = Literal["mean", "expected"]
+"""How a stacked ensemble's style cost combines its members (``stack_members``): the cost of the
+members' mean VAD, ``mean_d (mean_k f_k,d - e_d)^2``, or the members' mean cost,
+``mean_k mean_d (f_k,d - e_d)^2`` (the first plus the members' variance about their mean)."""
+COMBINES: tuple[Combine, ...] = ("mean", "expected")
 
 
 @dataclass(frozen=True)
 class Architecture:
+    """The network's sizes. ``members`` > 1 only for a stacked ensemble (``stack_members``): K kind "vad"
+    networks side by side as one network of K times the hidden units, whose head gives the K members'
+    VADs (3 K outputs) and whose style cost ``combine``s them. Stored models are always one network."""
+
     feature_dim: int
     waypoint_hidden: int
     trajectory_hidden: int
     kind: NetworkKind = "vad"
+    members: int = 1
+    combine: Combine = "mean"
 
     def as_dict(self) -> dict[str, object]:
-        return {
+        out: dict[str, object] = {
             "feature_dim": self.feature_dim,
             "waypoint_hidden": self.waypoint_hidden,
             "trajectory_hidden": self.trajectory_hidden,
             "kind": self.kind,
         }
+        if self.members != 1:
+            out |= {"members": self.members, "combine": self.combine}
+        return out
 
     @classmethod
     def from_dict(cls, data: dict[str, object]) -> Architecture:
@@ -46,6 +60,11 @@ class Architecture:
             kind=kind,  # type: ignore[arg-type]
         )
 
+    @property
+    def outputs(self) -> int:
+        """The network's outputs: 3 per member (kind "vad"), H2 (kind "cost")."""
+        return 3 * self.members if self.kind == "vad" else self.trajectory_hidden
+
     def parameter_shapes(self) -> dict[str, tuple[int, ...]]:
         h1, h2 = self.waypoint_hidden, self.trajectory_hidden
         shapes: dict[str, tuple[int, ...]] = {
@@ -55,8 +74,8 @@ class Architecture:
             "hidden.bias": (h2,),
         }
         if self.kind == "vad":
-            shapes["head.weight"] = (3, h2)
-            shapes["head.bias"] = (3,)
+            shapes["head.weight"] = (3 * self.members, h2)
+            shapes["head.bias"] = (3 * self.members,)
         return shapes
 
 
@@ -84,6 +103,15 @@ def weights_hash(weights: dict[str, np.ndarray]) -> str:
         digest.update(str(array.shape).encode())
         digest.update(array.tobytes())
     return digest.hexdigest()
+
+
+def term_key(term: StyleTerm) -> str:
+    """What identifies a style term's network: its weights' hash, kind and (stacked) combination."""
+    architecture = term.architecture
+    key = weights_hash(term.weights) + architecture.kind
+    if architecture.members != 1:
+        key += f":{architecture.members}:{architecture.combine}"
+    return key
 
 
 def pad_arrays(features: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
@@ -157,5 +185,52 @@ def style_cost(
         return cost
     if target is None:
         raise ValueError("a vad network's style cost needs a target")
-    cost = ((out - target) ** 2).mean(-1)
+    if architecture.members == 1:
+        cost = ((out - target) ** 2).mean(-1)
+        return cost
+    members = out.reshape(out.shape[0], architecture.members, 3)
+    if architecture.combine == "mean":
+        cost = ((members.mean(1) - target) ** 2).mean(-1)
+    else:
+        cost = ((members - np.asarray(target)[:, None, :]) ** 2).mean((1, 2))
     return cost
+
+
+def stack_members(
+    architecture: Architecture, members: list[dict[str, np.ndarray]], combine: Combine = "mean"
+) -> tuple[Architecture, dict[str, np.ndarray]]:
+    """K kind "vad" networks of one architecture as one network: the waypoint layers stacked (K H1
+    units), the trajectory layer and the head block-diagonal (K H2 units, 3 K outputs, member k's VAD
+    at outputs 3k..3k+2), so one forward pass computes every member's VAD exactly as the member would
+    (the zero blocks add exact zeros). Its style cost combines the members (``Combine``)."""
+    if architecture.kind != "vad" or architecture.members != 1:
+        raise ValueError("only single kind 'vad' networks are stacked")
+    if combine not in COMBINES:
+        raise ValueError(f"combine must be one of {', '.join(COMBINES)}, got {combine!r}")
+    count = len(members)
+    h1, h2 = architecture.waypoint_hidden, architecture.trajectory_hidden
+    stacked = Architecture(
+        architecture.feature_dim, count * h1, count * h2, "vad", members=count, combine=combine
+    )
+    for index, weights in enumerate(members):
+        check_weights(architecture, weights, f"member {index}")
+    hidden = np.zeros((count * h2, 2 * count * h1))
+    head = np.zeros((3 * count, count * h2))
+    for k, weights in enumerate(members):
+        w2 = np.asarray(weights["hidden.weight"], dtype=np.float64)
+        rows = slice(k * h2, (k + 1) * h2)
+        hidden[rows, k * h1 : (k + 1) * h1] = w2[:, :h1]  # the members' means come first
+        hidden[rows, count * h1 + k * h1 : count * h1 + (k + 1) * h1] = w2[:, h1:]  # then logsumexps
+        head[3 * k : 3 * k + 3, rows] = weights["head.weight"]
+
+    def joined(name: str) -> np.ndarray:
+        return np.concatenate([np.asarray(weights[name], dtype=np.float64) for weights in members])
+
+    return stacked, {
+        "waypoint.weight": joined("waypoint.weight"),
+        "waypoint.bias": joined("waypoint.bias"),
+        "hidden.weight": hidden,
+        "hidden.bias": joined("hidden.bias"),
+        "head.weight": head,
+        "head.bias": joined("head.bias"),
+    }

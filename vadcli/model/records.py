@@ -10,7 +10,14 @@ import numpy as np
 
 from robots.base import Robot
 from vadcli.errors import InvalidInputError, PreconditionError
-from vadcli.model.network import Architecture, StyleTerm, check_weights, forward, pad_arrays
+from vadcli.model.network import (
+    Architecture,
+    StyleTerm,
+    check_weights,
+    forward,
+    pad_arrays,
+    stack_members,
+)
 from vadcli.seeding import child_seed
 from vadcli.session.model import ModelRecord
 from vadcli.types import VAD
@@ -82,10 +89,25 @@ def initial_weights(architecture: Architecture, seed: int) -> dict[str, np.ndarr
     return weights
 
 
-def style_term(model: ModelRecord, target: VAD, alpha: float, emotion: str = "") -> StyleTerm:
-    """The style cost for one trajectory: ours uses the target VAD; SEP uses the named emotion's net."""
+PLAN_WITH = ("first", "mean", "expected")
+"""Which of an ensemble's networks a style cost uses: member 0 alone (``first``, the default), the
+members' mean VAD (``mean``) or the members' mean cost (``expected``: the mean's cost plus the
+members' variance, so the planner also avoids motions the members disagree about)."""
+
+
+def style_term(
+    model: ModelRecord, target: VAD, alpha: float, emotion: str = "", plan_with: str = "first"
+) -> StyleTerm:
+    """The style cost for one trajectory: ours uses the target VAD (with an ensemble, as ``plan_with``
+    says: ``PLAN_WITH``); SEP uses the named emotion's net."""
     architecture = Architecture.from_dict(dict(model.architecture))
+    if plan_with not in PLAN_WITH:
+        raise InvalidInputError(f"plan with one of {', '.join(PLAN_WITH)}, not {plan_with!r}")
     if model.method == "ours":
+        members = ensemble_members(model) if plan_with != "first" else []
+        if len(members) > 1:
+            stacked, weights = stack_members(architecture, members, plan_with)  # type: ignore[arg-type]
+            return StyleTerm(stacked, weights, target.as_array(), alpha)
         return StyleTerm(architecture, dict(model.networks["vad"]), target.as_array(), alpha)
     if not emotion:
         raise InvalidInputError(

@@ -37,10 +37,13 @@ class StyleNet(nn.Module):
         a = architecture
         self.waypoint = nn.Linear(a.feature_dim, a.waypoint_hidden, dtype=torch.float64)
         self.hidden = nn.Linear(2 * a.waypoint_hidden, a.trajectory_hidden, dtype=torch.float64)
-        self.head = nn.Linear(a.trajectory_hidden, 3, dtype=torch.float64) if a.kind == "vad" else None
+        self.head = (
+            nn.Linear(a.trajectory_hidden, a.outputs, dtype=torch.float64) if a.kind == "vad" else None
+        )
 
     def forward(self, features: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-        """features (B, T, F), mask (B, T) bool -> (B, 3) VAD (kind "vad") or (B, H2) (kind "cost")."""
+        """features (B, T, F), mask (B, T) bool -> (B, 3) VAD (kind "vad"; (B, 3 K) the members' VADs of a
+        stacked ensemble) or (B, H2) (kind "cost")."""
         h = nn.functional.elu(self.waypoint(features))
         weights = mask.to(h.dtype)[..., None]
         mean = (h * weights).sum(1) / weights.sum(1).clamp(min=1.0)
@@ -59,7 +62,13 @@ class StyleNet(nn.Module):
         if self.head is None:
             return (out**2).mean(-1)
         assert target is not None
-        return ((out - target) ** 2).mean(-1)
+        members = self.architecture.members
+        if members == 1:
+            return ((out - target) ** 2).mean(-1)
+        each = out.reshape(out.shape[0], members, 3)
+        if self.architecture.combine == "mean":
+            return ((each.mean(1) - target) ** 2).mean(-1)
+        return ((each - target[:, None, :]) ** 2).mean((1, 2))
 
     def l1_penalty(self) -> torch.Tensor:
         """Sum of |w| over weight matrices (not biases)."""

@@ -40,7 +40,7 @@ import numpy as np
 
 from robots.base import NumpyTwins, TorchRobot
 from vadcli.errors import InvalidOptionError
-from vadcli.model.network import Architecture, StyleTerm, weights_hash
+from vadcli.model.network import Architecture, StyleTerm, term_key
 from vadcli.model.network import style_cost as network_style_cost
 from vadcli.torch_random import TorchGenerator
 from vadcli.types import VAD, SolveRecord, Task, Trajectory
@@ -105,7 +105,7 @@ def style_function_from_terms(
     for index, term in enumerate(terms):
         if term is None:
             continue
-        key = weights_hash(term.weights) + term.architecture.kind
+        key = term_key(term)
         if key not in groups:
             net = StyleNet.from_weights(term.architecture, term.weights)
             net.requires_grad_(False)
@@ -514,8 +514,7 @@ def _evaluate_numpy(
     groups: dict[str, tuple[StyleTerm, list[int]]] = {}
     for index, term in enumerate(context.styles):
         if term is not None:
-            key = weights_hash(term.weights) + term.architecture.kind
-            groups.setdefault(key, (term, []))[1].append(index)
+            groups.setdefault(term_key(term), (term, []))[1].append(index)
     style_cost = np.zeros(len(setup.tasks))
     if groups:
         features = setup.robot.batch_features(states, dt, setup.task_array())
@@ -586,6 +585,8 @@ class CompiledStage(Protocol):
         settings: dict[str, float],
         iterations: int,
         check_every: int,
+        network_members: int = 1,
+        network_combine: str = "mean",
     ) -> dict[str, np.ndarray] | None: ...
 
 
@@ -643,16 +644,15 @@ def _compiled_stage(
 ) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]] | None:
     """The stage in the rollout's kernel, one call per style network of the batch; None if it cannot."""
     size = controls.shape[0]
-    groups: dict[str, tuple[str, dict[str, np.ndarray], list[int]]] = {}
+    groups: dict[str, tuple[Architecture | None, dict[str, np.ndarray], list[int]]] = {}
     targets = np.zeros((size, 3))
     alpha = alphas
     for index in range(size):
         term = None if terms is None else terms[index]
         if term is None or alpha[index] == 0.0:
-            groups.setdefault("none", ("none", {}, []))[2].append(index)
+            groups.setdefault("none", (None, {}, []))[2].append(index)
             continue
-        key = weights_hash(term.weights) + term.architecture.kind
-        groups.setdefault(key, (term.architecture.kind, term.weights, []))[2].append(index)
+        groups.setdefault(term_key(term), (term.architecture, term.weights, []))[2].append(index)
         if term.target is not None:
             targets[index] = np.asarray(term.target, dtype=np.float64)
     low, high = setup.log_low, setup.log_high
@@ -685,7 +685,7 @@ def _compiled_stage(
         "iterations": np.zeros(size, dtype=np.int64),
         "converged": np.zeros(size, dtype=bool),
     }
-    for kind, network_weights, indices in groups.values():
+    for architecture, network_weights, indices in groups.values():
         rows = np.asarray(indices)
         result = rollout.optimise_stage(
             horizons=horizons[rows],
@@ -695,8 +695,10 @@ def _compiled_stage(
             task=task[rows],
             alpha=alpha[rows],
             target=targets[rows],
-            network_kind=kind,
+            network_kind="none" if architecture is None else architecture.kind,
             network_weights=network_weights,
+            network_members=1 if architecture is None else architecture.members,
+            network_combine="mean" if architecture is None else architecture.combine,
             settings=settings,
             iterations=iterations,
             check_every=options.check_every,
