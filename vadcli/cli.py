@@ -596,11 +596,13 @@ def say(
     cones: Cones = None,
     task_values: TaskValues = None,
     lexicon: Annotated[str | None, typer.Option(help="Lexicon for single words.")] = None,
+    plan_with: PlanWith = "first",
     as_json: AsJson = False,
     quiet: Quiet = False,
 ) -> None:
     """Text -> VAD -> an emotive trajectory (works without a model: a default one is shipped)."""
     check_robot(robot)
+    plan = plan_settings(defaults.ALPHA, defaults.BASE_ITERATIONS, defaults.STYLE_ITERATIONS, plan_with)
     outputs = list(output or [])
     for path in outputs:
         check_output(path, [model] if model else [], as_json)
@@ -616,7 +618,7 @@ def say(
     for path in outputs:
         output_format(path, None, chosen)
     task = explicit_task(chosen, task_values, start=start, dust=dust, goal=goal, cones=cones)
-    options = SayOptions(robot=chosen, task_seed=task_seed, lexicon=lexicon)
+    options = SayOptions(robot=chosen, task_seed=task_seed, lexicon=lexicon, plan=plan)
     session, mapped = run(message, options, model=record, task=task, report=report)
     summary = describe(session, mapped)
     v, a, d = mapped.vad.as_array()

@@ -70,12 +70,13 @@ def evaluate(
     alpha: Alpha = defaults.ALPHA,
     base_iterations: BaseIterations = defaults.BASE_ITERATIONS,
     style_iterations: StyleIterations = defaults.STYLE_ITERATIONS,
+    plan_with: PlanWith = "first",
     seed: Seed = 0,
     as_json: AsJson = False,
     quiet: Quiet = False,
 ) -> None:
     """Score a model: Quality, Top-1 and Top-2 on fresh random tasks, with chance levels."""
-    settings = plan_settings(alpha, base_iterations, style_iterations)
+    settings = plan_settings(alpha, base_iterations, style_iterations, plan_with)
     check_output(output, [model], as_json)
     from vadcli.commands.evaluate import EvaluateOptions, run_result
     from vadcli.errors import InvalidOptionError

@@ -131,3 +131,33 @@ def test_uncertainty_strategy_without_an_ensemble_falls_back_and_says_so(folder:
     assert result.returncode == 0, result.stderr.decode()
     assert "no ensemble" in result.stderr.decode()
     assert len(read_session(folder / "q.h5").trajectories) == 2
+
+
+def test_generate_plans_with_the_ensemble_mean_when_asked(folder: Path) -> None:
+    model_path = folder / "m3.h5"
+    if not model_path.exists():  # the first test of this module trains it
+        trained = vad(
+            "train", str(folder / "l1.h5"), "--ensemble", "3", "--iterations", "300", "-o", str(model_path)
+        )
+        assert trained.returncode == 0, trained.stderr.decode()
+    common = ["generate", "--model", str(model_path), "--vad", "-0.8,0.7,-0.6", "--task-seed", "4"]
+    common += ["--base-iterations", "60", "--style-iterations", "150"]
+    first = vad(*common, "-o", str(folder / "first.h5"))
+    mean = vad(*common, "--plan-with", "mean", "-o", str(folder / "mean.h5"))
+    assert first.returncode == 0 and mean.returncode == 0, mean.stderr.decode()
+    [alone] = read_session(folder / "first.h5").trajectories
+    [together] = read_session(folder / "mean.h5").trajectories
+    assert "plan_with" not in alone.trajectory.meta
+    assert (
+        together.trajectory.meta["plan_with"] == "mean" and together.trajectory.meta["ensemble_members"] == 3
+    )
+    assert np.abs(together.trajectory.controls - alone.trajectory.controls).max() > 1e-3
+    # its recorded style cost is the members' mean prediction's squared distance to the target
+    model = read_session(model_path).model
+    assert model is not None
+    mean_vad = predict_with_spread(model, [together.features])[0][0]  # the members' mean VAD
+    target = np.array([-0.8, 0.7, -0.6])
+    assert together.trajectory.solve is not None
+    assert together.trajectory.solve.style_cost == pytest.approx(((mean_vad - target) ** 2).mean(), rel=1e-9)
+    one_line_error(vad(*common, "--plan-with", "median", "-o", str(folder / "x.h5")), "--plan-with", "median")
+    assert not (folder / "x.h5").exists()

@@ -7,7 +7,7 @@ import pytest
 
 from robots.vacuumbot import VacuumBot
 from vadcli.errors import InvalidInputError, InvalidOptionError
-from vadcli.model.network import Architecture, forward, stack_members, style_cost
+from vadcli.model.network import Architecture, StyleTerm, forward, stack_members, style_cost
 from vadcli.model.records import default_architecture, initial_weights, style_term, untrained_model
 from vadcli.planning import PlanRequest, PlanSettings, plan
 from vadcli.queries import QueryTarget
@@ -119,3 +119,32 @@ def test_a_plan_with_the_ensemble_mean_differs_and_says_how_it_was_made() -> Non
     recorded = together.trajectory.solve.style_cost
     cost = style_cost(term.architecture, term.weights, features, mask, term.target[None])[0]
     assert recorded == pytest.approx(cost, rel=1e-9)
+
+
+@pytest.mark.slow  # two style NLPs on the release grid, one of them for a network twice as wide
+def test_cassie_plans_with_an_ensemble_mean_inside_the_nlp() -> None:
+    """The stacked network in CasADi (lifted pooling over its K H1 units) with a real IPOPT solve."""
+    from robots.cassie import Cassie, CassieParameters
+    from vadcli.optim.collocation import CollocationOptions, NLPCache, plan_collocation
+
+    robot = Cassie(CassieParameters())
+    architecture = default_architecture(robot)
+    nets = [initial_weights(architecture, seed) for seed in (4, 5)]
+    stacked, weights = stack_members(architecture, nets, "mean")
+    target = np.array([0.8, -0.7, 0.6])
+    task = robot.sample_task(np.random.default_rng(0))
+    term = StyleTerm(stacked, weights, target, 1e5)
+    cache = NLPCache()
+    [together] = plan_collocation(robot, [task], [term], CollocationOptions(), cache=cache)
+    [alone] = plan_collocation(
+        robot, [task], [StyleTerm(architecture, nets[0], target, 1e5)], CollocationOptions(), cache=cache
+    )
+    assert together.solve is not None and together.solve.status == "converged" and together.solve.success
+    # the recorded style cost is the stacked network's, which is the members' mean VAD's cost
+    features = robot.features(together)[None]
+    mask = np.ones(features.shape[:2], dtype=bool)
+    each = np.stack([forward(architecture, net, features, mask)[0] for net in nets])
+    assert together.solve.style_cost == pytest.approx(((each.mean(0) - target) ** 2).mean(), rel=1e-9)
+    assert together.solve.style_cost < together.meta["base_solve"]["style_cost"]
+    assert np.abs(together.states - alone.states).max() > 1e-4
+    assert {key.architecture for key in cache.solvers if key.stage == "style"} == {stacked, architecture}
