@@ -136,6 +136,7 @@ COMPARED_SETTINGS = (
     "teacher",
     "strategy",
     "ensemble",
+    "plan_with",
     "population",
     "adapt",
     "rounds",
@@ -154,6 +155,12 @@ def setting_label(name: str, value: Any) -> str:
         return f"prior from {len(value)} teachers" if value else "from scratch"
     if name == "ensemble":
         return f"K = {value}"
+    if name == "plan_with":
+        return {
+            "first": "plans with member 0",
+            "mean": "plans with the mean",
+            "expected": "plans with the mean cost",
+        }.get(str(value), f"plans with {value}")
     if name == "teacher":
         from vadcli.teachers import parse_teacher
 
@@ -168,7 +175,7 @@ def setting_label(name: str, value: Any) -> str:
 
 
 DEFAULT_SETTINGS = {"teacher": "paper", "strategy": "eval", "ensemble": 1, "population": []}
-FILE_DEFAULTS = {"first_round": "model", "first_batch": 0, "pool": 1, "train_l1": 2e-4}
+FILE_DEFAULTS = {"first_round": "model", "first_batch": 0, "pool": 1, "train_l1": 2e-4, "plan_with": "first"}
 """Settings that results files written before they existed do not hold, with the value they had."""
 
 
@@ -184,9 +191,17 @@ def describe_settings(settings: Mapping[str, Any]) -> str:
     return ", ".join(parts)
 
 
+def _flat(settings: Mapping[str, Any]) -> dict[str, Any]:
+    """A results file's settings with the planner's ``plan_with`` beside the others."""
+    plan = settings.get("plan")
+    plan_with = plan.get("plan_with", "first") if isinstance(plan, Mapping) else "first"
+    return {**settings, "plan_with": plan_with}
+
+
 def line_labels(settings: Sequence[Mapping[str, Any]], names: Sequence[str]) -> list[str]:
     """A label per results file: the compared settings in which the files differ, else the file's name."""
     defaults = {**DEFAULT_SETTINGS, **FILE_DEFAULTS}
+    settings = [_flat(entry) for entry in settings]
     differing = [
         key for key in COMPARED_SETTINGS if len({repr(s.get(key, defaults.get(key))) for s in settings}) > 1
     ]
@@ -202,7 +217,7 @@ def line_labels(settings: Sequence[Mapping[str, Any]], names: Sequence[str]) -> 
             personal = bool(entry.get("population"))
             if key == "adapt" and not personal:
                 continue  # how a prior adapts says nothing about a run without one
-            if key in ("strategy", "ensemble") and value == DEFAULT_SETTINGS[key]:
+            if key in ("strategy", "ensemble", "plan_with") and value == defaults[key]:
                 continue
             parts.append(setting_label(key, value))
         if not parts:  # the defaults themselves, where only they tell this line from the others

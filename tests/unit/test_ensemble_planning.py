@@ -148,3 +148,18 @@ def test_cassie_plans_with_an_ensemble_mean_inside_the_nlp() -> None:
     assert together.solve.style_cost < together.meta["base_solve"]["style_cost"]
     assert np.abs(together.states - alone.states).max() > 1e-4
     assert {key.architecture for key in cache.solvers if key.stage == "style"} == {stacked, architecture}
+
+
+def test_comparison_lines_say_how_an_ensemble_planned() -> None:
+    from vadcli.experiment_plot import line_labels
+
+    older = {"teacher": "paper", "ensemble": 5, "plan": {"alpha": 1000.0}}  # written before plan_with
+    first = {**older, "plan": {"alpha": 1000.0, "plan_with": "first"}}
+    mean = {**older, "plan": {"alpha": 1000.0, "plan_with": "mean"}}
+    assert line_labels([older, first], ["a", "b"]) == ["a", "b"]
+    assert line_labels([first, mean], ["a", "b"]) == ["plans with member 0", "plans with the mean"]
+    single = {"teacher": "paper", "ensemble": 1, "plan": {"plan_with": "first"}}
+    assert line_labels([single, mean], ["a", "b"]) == [
+        "K = 1, plans with member 0",
+        "K = 5, plans with the mean",
+    ]
