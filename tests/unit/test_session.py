@@ -233,7 +233,7 @@ SETTINGS = {
     "batch": 4,
     "tasks": 1,
     "reuse": False,
-    "plan": {"alpha": 1000.0, "base_iterations": 8, "style_iterations": 8},
+    "plan": {"alpha": 1000.0, "base_iterations": 8, "style_iterations": 8, "plan_with": "first"},
     "restarts": 3,
     "train_iterations": 60,
     "robot": "vacuumbot",
@@ -478,9 +478,9 @@ def write_version_1(path: Path, runs: list[dict], settings: dict) -> None:
 
 
 def _flat(settings: dict) -> dict:
-    """Version 1 settings: alpha and the iteration caps at the top level."""
+    """Version 1 settings: alpha and the iteration caps at the top level (and no later setting)."""
     out = {k: v for k, v in settings.items() if k != "plan"}
-    return {**out, **settings["plan"]}
+    return {**out, **{k: v for k, v in settings["plan"].items() if k != "plan_with"}}
 
 
 def test_a_version_1_file_is_migrated_on_read(tmp_path: Path) -> None:

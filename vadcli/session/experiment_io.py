@@ -116,7 +116,8 @@ def _read(handle: h5py.File, label: str) -> ExperimentResults:
 
 def migrate_settings(settings: Any, where: str) -> dict[str, Any]:
     """The sweep's settings in the current layout: version 1 kept α and the iteration caps at the top
-    level (``schema.V1_PLAN_SETTINGS``); they now live under ``plan``."""
+    level (``schema.V1_PLAN_SETTINGS``); they now live under ``plan``, with ``plan_with`` "first" (an
+    ensemble's member 0 planned alone: the only way there was then)."""
     if not isinstance(settings, dict):
         raise SessionFileError(f"{where}: expected a JSON object of settings")
     values = dict(settings)
@@ -124,7 +125,7 @@ def migrate_settings(settings: Any, where: str) -> dict[str, Any]:
     if flat:
         if "plan" in values:
             raise SessionFileError(f"{where}: holds {sorted(flat)} both at the top level and under 'plan'")
-        values["plan"] = flat
+        values["plan"] = {**flat, "plan_with": "first"}
     return values
 
 

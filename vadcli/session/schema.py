@@ -178,7 +178,8 @@ LAYOUT: list[tuple[str, str, str, str]] = [
         f"optional, {TRAJ_TARGET_NAME} optional, {TRAJ_ROUND}, {TRAJ_SEED}, {TRAJ_METHOD}, "
         f"{TRAJ_MODEL_HASH}, "
         f"{TRAJ_SOLVER_STATUS}, {TRAJ_SOLVER_ITERATIONS}, {TRAJ_CONSTRAINT_VIOLATION}, {TRAJ_WALL_TIME}, "
-        f"{TRAJ_SUCCESS}, {TRAJ_OBJECTIVE}, {TRAJ_STYLE_COST}, {TRAJ_META} (JSON)",
+        f"{TRAJ_SUCCESS}, {TRAJ_OBJECTIVE}, {TRAJ_STYLE_COST}, {TRAJ_META} (JSON: the base solve's record, "
+        "alpha, solver notes; plan_with and ensemble_members where an ensemble's members planned together)",
         "provenance and solver record of each trajectory",
     ),
     (
@@ -273,7 +274,7 @@ RESULTS_LAYOUT: list[tuple[str, str, str, str]] = [
         f"{ATTR_FORMAT}='{RESULTS_FORMAT_NAME}', {ATTR_FORMAT_VERSION}={RESULTS_FORMAT_VERSION} (int), "
         f"{ATTR_FORMAT_MINOR} (int), {ATTR_TOOL_VERSION}, {ATTR_CREATED_AT}, {ATTR_UPDATED_AT} "
         f"(ISO 8601 UTC), {ATTR_SETTINGS} (JSON: the RunSettings every run shares: rounds, batch, tasks, "
-        "reuse, plan {alpha, base_iterations, style_iterations}, restarts, train_iterations, robot, "
+        "reuse, plan {alpha, base_iterations, style_iterations, plan_with}, restarts, train_iterations, robot, "
         "combine_batches, teacher, strategy, ensemble, population, population_queries, adapt; missing ones "
         f"take their defaults), {ATTR_SWEEPS} (JSON list: one object per `vad experiment` call: started_at, "
         "executor, workers, methods, emotions, seeds, status, wall_time_s, runs_done, host load)",
