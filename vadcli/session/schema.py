@@ -277,7 +277,8 @@ RESULTS_LAYOUT: list[tuple[str, str, str, str]] = [
         "reuse, plan {alpha, base_iterations, style_iterations, plan_with}, restarts, train_iterations, "
         "robot, combine_batches, teacher, strategy, ensemble, population, population_queries, adapt; "
         f"missing ones take their defaults), {ATTR_SWEEPS} (JSON list: one object per `vad experiment` "
-        "call: started_at, executor, workers, methods, emotions, seeds, status, wall_time_s, runs_done, host load)",
+        "call: started_at, executor, workers, methods, emotions, seeds, status, wall_time_s, runs_done, "
+        "host load)",
         "one file holds runs of one RunSettings",
     ),
     (
