@@ -181,7 +181,7 @@ void vb_backward(int64_t cotangents, int64_t batch, int64_t steps, const double 
  * Each trajectory b runs alone (Adam's steps are per parameter, so results do not depend on the batch):
  * its first horizons[b] steps are active, the rest of the (B, T, 3) control arrays is padding.
  */
-#define MAX_HIDDEN 128
+#define MAX_HIDDEN 256
 #define MAX_MEMBERS 16
 
 typedef struct {

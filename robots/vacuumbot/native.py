@@ -193,7 +193,7 @@ WEIGHT_ORDER = (
     "head.weight",
     "head.bias",
 )
-MAX_HIDDEN = 128
+MAX_HIDDEN = 256
 MAX_MEMBERS = 16
 COMBINE_CODES = {"mean": 0, "expected": 1}
 
