@@ -242,6 +242,57 @@ def bench_vacuumbot_loop(repeats: int, console: Console) -> None:
     console.print(f"[dim]load average after: {load_average()}[/dim]")
 
 
+def bench_ensemble_planning(repeats: int, console: Console, sizes: tuple[int, ...] = (1, 5, 8, 16)) -> None:
+    """In-process time of a batch of 20 planned with the mean of K members (``--plan-with mean``): the
+    shipped model as member 0 and seeded untrained networks as the others (the planner's work depends
+    on the network's size, not on its weights), K = 1 being today's single network; the sizes
+    interleaved run by run."""
+    from robots.vacuumbot import VacuumBot
+    from vadcli import defaults
+    from vadcli.default_models import load_default_model
+    from vadcli.model.network import StyleTerm, stack_members
+    from vadcli.model.records import default_architecture, initial_weights
+    from vadcli.optim.shooting import PlanOptions, plan
+    from vadcli.types import VAD
+
+    robot: Any = VacuumBot()
+    architecture = default_architecture(robot)
+    first = dict(load_default_model("vacuumbot").networks["vad"])
+    options = PlanOptions(restarts=defaults.RESTARTS)
+    table = Table(title="VacuumBot, a batch of 20 planned with the mean of K members (in-process)")
+    for column in ("K", "median s", "p90 s", "median CPU s", "runs", "vs K = 1", "planned"):
+        table.add_column(column, justify="right")
+    times: dict[int, list[tuple[float, float]]] = {k: [] for k in sizes}
+    succeeded: dict[int, int] = {k: 0 for k in sizes}
+    console.print(f"[dim]load average before: {load_average()}[/dim]")
+    for run in range(repeats):
+        rng = np.random.default_rng(31 + run)
+        tasks = [robot.sample_task(rng) for _ in range(20)]
+        targets = [VAD.from_array(rng.uniform(-1, 1, 3)).as_array() for _ in tasks]
+        for k in sizes:
+            members = [first, *(initial_weights(architecture, 100 + m) for m in range(1, k))]
+            stacked, weights = stack_members(architecture, members) if k > 1 else (architecture, first)
+            terms = [StyleTerm(stacked, weights, target, defaults.ALPHA) for target in targets]
+            start, cpu = time.perf_counter(), time.process_time()
+            out = plan(robot, tasks, terms, options)
+            times[k].append((time.perf_counter() - start, time.process_time() - cpu))
+            succeeded[k] += sum(bool(t.solve and t.solve.success) for t in out)
+    reference = statistics.median(w for w, _ in times[sizes[0]])
+    for k, values in times.items():
+        wall = [w for w, _ in values]
+        table.add_row(
+            str(k),
+            f"{statistics.median(wall):.3f}",
+            f"{p90(wall):.3f}",
+            f"{statistics.median(c for _, c in values):.3f}",
+            str(len(values)),
+            f"{statistics.median(wall) / reference:.1f}x",
+            f"{succeeded[k]}/{20 * len(values)}",
+        )
+    console.print(table)
+    console.print(f"[dim]load average after: {load_average()}[/dim]")
+
+
 def bench_vacuumbot_quality(console: Console, tasks_per_emotion: int = 8) -> None:
     """Style error on generated emotions: the six evaluation emotions on the same fixed tasks, with the
     trained default model and an untrained one, planned by each loop; mean squared distance between the
@@ -414,6 +465,7 @@ def main() -> None:
         bench_optional(console, "benchmarks.bench_labeller", args.repeats)
     if args.only in (None, "vacuumbot"):
         bench_vacuumbot_loop(args.repeats, console)
+        bench_ensemble_planning(args.repeats, console)
         bench_vacuumbot_quality(console)
         bench_vacuumbot(args.repeats, console, args.pymunk_batches)
     if args.only in (None, "training"):
