@@ -172,7 +172,9 @@ void vb_backward(int64_t cotangents, int64_t batch, int64_t steps, const double 
  * by the state box, dust / world width, dt (F = 8). A kind "vad" network may be a stacked ensemble of
  * M members (vadcli.model.network.stack_members): its 3 M outputs are the members' VADs f_k, and the
  * cost is mean_d (mean_k f_k,d - e_d)^2 (combine 0) or mean_k mean_d (f_k,d - e_d)^2 (combine 1).
- * The network block (spec) is [kind, features, H1, H2, M, combine].
+ * A stacked network's W2 and W3 are block-diagonal (member k's units only see member k's), and only
+ * their blocks are read (the loops below, with M = 1, are the dense ones). The network block (spec) is
+ * [kind, features, H1, H2, M, combine].
  *
  * config (doubles): [0] nominal dt, [1] log dt low, [2] log dt high, [3..5] control time exponents,
  *   [6..8] success projection weights, [9] learning rate, [10] dt learning rate, [11] penalty,
@@ -219,6 +221,7 @@ static int net_from(const int64_t *spec, const double *weights, net_t *net)
     if (net->members < 1 || net->members > MAX_MEMBERS || (net->kind != 1 && net->members != 1) ||
         net->combine < 0 || net->combine > 1)
         return -1;
+    if (net->kind != 0 && (net->h1 % net->members != 0 || net->h2 % net->members != 0)) return -1;
     net->w1 = weights;
     net->b1 = net->w1 + net->h1 * net->features;
     net->w2 = net->b1 + net->h1;
@@ -334,8 +337,10 @@ static double style_forward(const problem_t *P, work_t *w, int64_t n, double dt,
     }
     for (j = 0; j < h2; j++) {
         const double *row = net->w2 + j * 2 * h1;
+        const int64_t first = (j / (h2 / net->members)) * (h1 / net->members), last = first + h1 / net->members;
         double a = net->b2[j];
-        for (i = 0; i < 2 * h1; i++) a += row[i] * pooled[i];
+        for (i = first; i < last; i++) a += row[i] * pooled[i]; /* the member's means */
+        for (i = h1 + first; i < h1 + last; i++) a += row[i] * pooled[i]; /* and logsumexps */
         w->z[j] = a;
     }
     if (net->kind == 1 && net->members == 1) {
@@ -350,9 +355,10 @@ static double style_forward(const problem_t *P, work_t *w, int64_t n, double dt,
     } else if (net->kind == 1) {
         const int64_t members = net->members;
         for (j = 0; j < h2; j++) w->r[j] = elu(w->z[j]);
+        const int64_t width = h2 / members;
         for (i = 0; i < 3 * members; i++) {
             double a = net->b3[i];
-            for (j = 0; j < h2; j++) a += net->w3[i * h2 + j] * w->r[j];
+            for (j = (i / 3) * width; j < (i / 3 + 1) * width; j++) a += net->w3[i * h2 + j] * w->r[j];
             w->out[i] = tanh(a);
         }
         for (i = 0; i < 3; i++) {
@@ -405,16 +411,18 @@ static double style_backward(const problem_t *P, const work_t *w, int64_t n, con
             }
         }
         for (j = 0; j < h2; j++) {
+            const int64_t member = j / (h2 / members);
             double a = 0.0;
-            for (i = 0; i < 3 * members; i++) a += net->w3[i * h2 + j] * d_q[i];
+            for (i = 3 * member; i < 3 * member + 3; i++) a += net->w3[i * h2 + j] * d_q[i];
             d_z[j] = a * (w->z[j] > 0 ? 1.0 : w->r[j] + 1.0);
         }
     } else {
         for (j = 0; j < h2; j++) d_z[j] = alpha * 2.0 * w->z[j] / (double)h2;
     }
     for (i = 0; i < h1; i++) {
+        const int64_t first = (i / (h1 / net->members)) * (h2 / net->members), last = first + h2 / net->members;
         double a = 0.0, b = 0.0;
-        for (j = 0; j < h2; j++) {
+        for (j = first; j < last; j++) {
             a += net->w2[j * 2 * h1 + i] * d_z[j];
             b += net->w2[j * 2 * h1 + h1 + i] * d_z[j];
         }

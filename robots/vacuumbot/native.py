@@ -236,13 +236,39 @@ class LoopNetwork:
 
     def compiled(self) -> bool:
         """Whether the kernel takes this network (8 features, at most MAX_HIDDEN units a layer and
-        MAX_MEMBERS members)."""
+        MAX_MEMBERS members; a stacked ensemble's trajectory layer and head block-diagonal, since the
+        kernel reads only their blocks)."""
         if self.kind == "none":
             return True
         shapes = self._shapes()
-        return shapes is not None and all(
-            name in self.weights and np.shape(self.weights[name]) == shape for name, shape in shapes.items()
+        return (
+            shapes is not None
+            and all(
+                name in self.weights and np.shape(self.weights[name]) == shape
+                for name, shape in shapes.items()
+            )
+            and self._block_diagonal()
         )
+
+    def _block_diagonal(self) -> bool:
+        """For M > 1: every entry outside the members' blocks of W2 and W3 is zero (and the sizes split)."""
+        members = self.members
+        if members == 1:
+            return True
+        hidden = np.asarray(self.weights["hidden.weight"])
+        head = np.asarray(self.weights["head.weight"])
+        outer, pooled = hidden.shape
+        if outer % members or pooled % (2 * members):
+            return False
+        h1, h2 = pooled // (2 * members), outer // members
+        mask2 = np.zeros(hidden.shape, dtype=bool)
+        mask3 = np.zeros(head.shape, dtype=bool)
+        for k in range(members):
+            rows = slice(k * h2, (k + 1) * h2)
+            mask2[rows, k * h1 : (k + 1) * h1] = True
+            mask2[rows, members * h1 + k * h1 : members * h1 + (k + 1) * h1] = True
+            mask3[3 * k : 3 * k + 3, rows] = True
+        return not (np.any(hidden[~mask2]) or np.any(head[~mask3]))
 
     def spec(self) -> tuple[np.ndarray, np.ndarray]:
         """The kernel's network block: [kind, features, H1, H2, members, combine] and the weights

@@ -300,3 +300,16 @@ def test_vacuumbot_plans_through_the_compiled_loop_where_it_was_built(
     assert all(t.solve is not None and t.solve.success for t in result)
     # The base stage in one call (no style), the style stage once per network.
     assert calls == [("none", 2), ("vad", 1), ("vad", 1)]
+
+
+def test_the_kernel_reads_only_a_stacked_network_s_blocks_so_it_takes_only_block_diagonal_ones() -> None:
+    robot = VacuumBot()
+    loop_network, _ = network(robot, "ensemble-mean")
+    assert loop_network.compiled()
+    weights = {name: value.copy() for name, value in loop_network.weights.items()}
+    weights["hidden.weight"][0, -1] = 0.5  # member 0's first unit reading member 2's logsumexp
+    assert not native.LoopNetwork("vad", weights, 3, "mean").compiled()
+    weights = {name: value.copy() for name, value in loop_network.weights.items()}
+    weights["head.weight"][5, 0] = 0.5  # member 1's dominance reading member 0's unit
+    assert not native.LoopNetwork("vad", weights, 3, "mean").compiled()
+    assert not native.LoopNetwork("vad", loop_network.weights, 4, "mean").compiled()  # sizes do not split
