@@ -204,16 +204,25 @@ def test_the_compiled_objective_and_gradients_equal_torch_autograd(seed: int, wh
 
 
 def mixed_terms(robot: VacuumBot, count: int) -> list[StyleTerm | None]:
-    """A batch mixing two 'ours' networks, a SEP cost network and trajectories without a style term."""
+    """A batch mixing two 'ours' networks, a SEP cost network, trajectories without a style term and a
+    stacked ensemble of three (its members' mean)."""
     trained = load_default_model("vacuumbot")
     untrained = untrained_model(robot, seed=2)
     sep = StyleTerm(default_architecture(robot, "cost"), sep_network(robot, 3), None, 300.0)
+    members = [
+        dict(trained.networks["vad"]),
+        *(dict(untrained_model(robot, s).networks["vad"]) for s in (4, 5)),
+    ]
+    stacked, weights = stack_members(default_architecture(robot), members)
     rng = np.random.default_rng(9)
     terms: list[StyleTerm | None] = []
     for i in range(count):
         target = VAD.from_array(rng.uniform(-1, 1, 3))
+        ensemble = StyleTerm(stacked, weights, target.as_array(), 1000.0)
         terms.append(
-            [style_term(trained, target, 1000.0), style_term(untrained, target, 1000.0), sep, None][i % 4]
+            [style_term(trained, target, 1000.0), style_term(untrained, target, 1000.0), sep, None, ensemble][
+                i % 5
+            ]
         )
     return terms
 
