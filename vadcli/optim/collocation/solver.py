@@ -100,6 +100,10 @@ def _ipopt_options(options: CollocationOptions, stage: Stage) -> dict[str, Any]:
         # building that function was a third of the style NLP's build (the iterates are unchanged).
         "calc_lam_p": False,
         "no_nlp_grad": True,
+        # MUMPS solves the KKT system directly; IPOPT's residual check and iterative refinement of its
+        # solution cost 10-15 % of a base solve and 5-10 % of a style solve and changed nothing: on 160
+        # solves (trained and random networks) the same iterations, states within 5e-9.
+        "ipopt.fast_step_computation": "yes",
     }
     if options.linear_solver == "mumps":
         # AMD ordering: measured 10-25% faster than MUMPS's automatic choice on these KKT systems.
