@@ -45,11 +45,11 @@ class PlanSettings:
     style_iterations: int = defaults.STYLE_ITERATIONS
     """Iteration cap of the style solve, warm-started from the base solve."""
     plan_with: str = "first"
-    """Which networks of an ensemble model the style cost uses (``records.PLAN_WITH``: member 0, the
+    """Which networks of an ensemble model the style cost uses (``network.PLAN_WITH``: member 0, the
     members' mean VAD, or the members' mean cost); a single network plans alone whatever this says."""
 
     def __post_init__(self) -> None:
-        from vadcli.model.records import PLAN_WITH
+        from vadcli.model.network import PLAN_WITH
 
         if self.plan_with not in PLAN_WITH:
             raise InvalidOptionError(
@@ -140,7 +140,7 @@ def style_terms(
     plan_with: str = "first",
 ) -> list[StyleTerm]:
     """The style term of each target (α in the robot's unit; an ensemble's members as ``plan_with``
-    says, ``vadcli.model.records.PLAN_WITH``)."""
+    says, ``vadcli.model.network.PLAN_WITH``)."""
     from vadcli.model.records import style_term
 
     weight = alpha * entry.alpha_unit

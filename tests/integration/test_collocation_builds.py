@@ -183,3 +183,63 @@ def test_only_a_cold_batch_of_several_grids_outside_a_daemon_is_split(monkeypatc
     monkeypatch.setattr(plan_module.os, "sched_getaffinity", lambda _: {0, 1})
     monkeypatch.setattr(plan_module.DEFAULT_CACHE, "solvers", {"built": None})
     assert plan_module.parallel_processes(robot, tasks, None) == 1  # warm: this process keeps its builds
+
+
+def test_with_nlps_cheap_to_make_a_batch_is_split_by_task_and_is_still_the_one_process_batch(
+    monkeypatch,
+) -> None:
+    """Where the compiled-NLP cache holds every NLP (here: build costs said to be cheap), tasks rather
+    than grids go to processes; the trajectories are still those of one process, bit for bit."""
+    from vadcli.optim.collocation import plan as plan_module
+
+    robot = Cassie(CassieParameters())
+
+    def moved(dx: float) -> Task:  # another task on the same grid: its cones moved a little
+        params = dict(_scaled_task(0.1).params)
+        params["cones"] = [[x + dx, y] for x, y in params["cones"]]
+        return Task(robot="cassie", params=params, seed=None)
+
+    tasks = [_scaled_task(0.1), moved(0.05), moved(-0.05)]
+    grids = [robot.intervals(t) for t in tasks]
+    assert len(set(grids)) == 1
+    cheap = {grids[0]: plan_module.COMPILED_BUILD_COST_IN_SOLVES}
+    # one grid's three tasks go to two processes once the NLPs cost next to nothing to make ...
+    assert plan_module._split_by_task(robot, tasks, 2, cheap) == [[0, 2], [1]]
+    assert plan_module._split_by_grid({grids[0]: [0, 1, 2]}, 2) == [[0, 1, 2]]  # ... not when they cost
+    # the queries of one task stay together: they share its base solve
+    assert plan_module._split_by_task(robot, [tasks[0], tasks[1], tasks[0]], 2, cheap) == [[0, 2], [1]]
+    styles = _styles(3)
+    options = CollocationOptions()
+    here = plan_collocation(robot, tasks, styles, options, cache=NLPCache(), processes=1)
+    monkeypatch.setattr(plan_module, "build_costs", lambda *args: cheap)
+    split = plan_collocation(robot, tasks, styles, options, processes=2)
+    assert _outputs(split) == _outputs(here)
+
+
+def test_build_costs_are_cheap_only_where_the_compiled_cache_holds_every_nlp(tmp_path, monkeypatch) -> None:
+    from vadcli.optim.collocation import compiled
+    from vadcli.optim.collocation import plan as plan_module
+
+    robot = Cassie(CassieParameters())
+    tasks = [_scaled_task(0.1), _scaled_task(0.2)]
+    styles = _styles(2)
+    options = CollocationOptions()
+    monkeypatch.setenv("VAD_CACHE_DIR", str(tmp_path))
+    monkeypatch.setenv("VAD_COMPILE", "background")
+    expensive = plan_module.BUILD_COST_IN_SOLVES
+    if compiled.compiler() is None:
+        assert set(plan_module.build_costs(robot, tasks, styles, options).values()) == {expensive}
+        return
+    assert set(plan_module.build_costs(robot, tasks, styles, options).values()) == {expensive}  # empty cache
+    steps = robot.intervals(tasks[0])
+    folder = compiled.cache_dir(create=True)
+    assert folder is not None
+    for architecture in (None, ARCHITECTURE):  # pretend the first grid's two libraries were compiled
+        found = compiled.entry(robot, steps, architecture, options.lifting)
+        assert found is not None
+        found.library(folder).write_bytes(b"")
+        found.manifest(folder).write_text("{}")
+    costs = plan_module.build_costs(robot, tasks, styles, options)
+    assert costs == {steps: plan_module.COMPILED_BUILD_COST_IN_SOLVES, robot.intervals(tasks[1]): expensive}
+    monkeypatch.setenv("VAD_NO_COMPILE", "1")
+    assert set(plan_module.build_costs(robot, tasks, styles, options).values()) == {expensive}

@@ -22,6 +22,11 @@ Combine = Literal["mean", "expected"]
 members' mean VAD, ``mean_d (mean_k f_k,d - e_d)^2``, or the members' mean cost,
 ``mean_k mean_d (f_k,d - e_d)^2`` (the first plus the members' variance about their mean)."""
 COMBINES: tuple[Combine, ...] = ("mean", "expected")
+PLAN_WITH = ("first", *COMBINES)
+"""Which of an ensemble's networks a style cost uses (``records.style_term``): member 0 alone
+(``first``, the default), the members' mean VAD (``mean``) or the members' mean cost (``expected``:
+the mean's cost plus the members' variance, so the planner also avoids motions the members disagree
+about)."""
 
 
 @dataclass(frozen=True)

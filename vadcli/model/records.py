@@ -11,6 +11,7 @@ import numpy as np
 from robots.base import Robot
 from vadcli.errors import InvalidInputError, PreconditionError
 from vadcli.model.network import (
+    PLAN_WITH,
     Architecture,
     StyleTerm,
     check_weights,
@@ -87,12 +88,6 @@ def initial_weights(architecture: Architecture, seed: int) -> dict[str, np.ndarr
     for name, inputs, outputs in layers:
         weights[f"{name}.weight"], weights[f"{name}.bias"] = linear_init(generator, inputs, outputs)
     return weights
-
-
-PLAN_WITH = ("first", "mean", "expected")
-"""Which of an ensemble's networks a style cost uses: member 0 alone (``first``, the default), the
-members' mean VAD (``mean``) or the members' mean cost (``expected``: the mean's cost plus the
-members' variance, so the planner also avoids motions the members disagree about)."""
 
 
 def style_term(

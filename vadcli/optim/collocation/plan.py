@@ -125,15 +125,22 @@ def plan_collocation(
     """
     if len(tasks) != len(styles):
         raise InvalidInputError(f"got {len(tasks)} tasks but {len(styles)} styles; they must pair up")
-    workers = parallel_processes(robot, tasks, cache) if processes is None else processes
+    workers = parallel_processes(robot, tasks, cache, styles, options) if processes is None else processes
     if workers > 1:
         return _plan_in_processes(robot, tasks, styles, options, workers, progress)
     return _plan_here(robot, tasks, styles, options, progress, DEFAULT_CACHE if cache is None else cache)
 
 
-def parallel_processes(robot: CollocationRobot, tasks: list[Task], cache: NLPCache | None) -> int:
+def parallel_processes(
+    robot: CollocationRobot,
+    tasks: list[Task],
+    cache: NLPCache | None,
+    styles: list[StyleTerm | None] | None = None,
+    options: CollocationOptions | None = None,
+) -> int:
     """How many forked processes a batch is split over: 1 (plan here) unless the batch has at least
-    two grid sizes, the process-wide cache is cold (a cold ``vad query`` or ``vad say``; a
+    two grid sizes (or, when the compiled-NLP cache holds every NLP the batch needs, at least two
+    tasks: ``build_costs``), the process-wide cache is cold (a cold ``vad query`` or ``vad say``; a
     long-running process keeps its builds instead), this is not a daemonic worker (they may not
     fork) and the machine has more than one core free to this process. ``VAD_PROCESSES=1`` turns it
     off."""
@@ -148,7 +155,10 @@ def parallel_processes(robot: CollocationRobot, tasks: list[Task], cache: NLPCac
     if limit.strip().isdigit():
         cores = min(cores, int(limit))
     grids = {robot.intervals(task) for task in tasks}
-    return max(1, min(cores, len(grids)))
+    units = len(grids)
+    if styles is not None and options is not None and _all_cheap(build_costs(robot, tasks, styles, options)):
+        units = len({task.to_json() for task in tasks})
+    return max(1, min(cores, units))
 
 
 def _plan_in_processes(
@@ -166,18 +176,11 @@ def _plan_in_processes(
     for index, task in enumerate(tasks):
         robot.validate_task(task)
         by_grid.setdefault(robot.intervals(task), []).append(index)
-
-    def work(steps: int, indices: list[int]) -> float:
-        # a grid's two NLP builds cost about what two trajectories' solves do; both grow with K
-        return steps * (BUILD_COST_IN_SOLVES + len(indices))
-
-    groups: list[list[int]] = [[] for _ in range(workers)]
-    loads = [0.0] * workers
-    for steps, indices in sorted(by_grid.items(), key=lambda item: (-work(*item), -item[0])):
-        emptiest = loads.index(min(loads))
-        groups[emptiest].extend(indices)
-        loads[emptiest] += work(steps, indices)
-    groups = [sorted(group) for group in groups if group]
+    costs = build_costs(robot, tasks, styles, options)
+    if _all_cheap(costs):
+        groups = _split_by_task(robot, tasks, workers, costs)
+    else:
+        groups = _split_by_grid(by_grid, workers)
     out: list[Trajectory | None] = [None] * len(tasks)
     done = 0
     global _FORKED_BATCH
@@ -202,6 +205,86 @@ BUILD_COST_IN_SOLVES = 2.0
 """A grid's base and style NLP builds, in units of one trajectory's base + style solves (measured on
 the release grids with a trained model, quiet: medians 1.1 s for a grid's two builds, 0.6 s for a
 trajectory's two solves)."""
+
+COMPILED_BUILD_COST_IN_SOLVES = 0.2
+"""The same for a grid whose NLPs are loaded from the compiled-NLP cache (each library opened, checked
+against the symbolic NLP at a random point, IPOPT built on it)."""
+
+
+def build_costs(
+    robot: CollocationRobot, tasks: list[Task], styles: list[StyleTerm | None], options: CollocationOptions
+) -> dict[int, float]:
+    """Per grid size of the batch, what its NLPs cost to make, in units of one trajectory's solves:
+    ``COMPILED_BUILD_COST_IN_SOLVES`` where the compiled-NLP cache holds a library for each of the
+    grid's NLPs (its base NLP and a style NLP per network architecture of the batch; whether each is
+    sound is checked when it is loaded, and a rejected one is built instead), else
+    ``BUILD_COST_IN_SOLVES``."""
+    from vadcli.optim.collocation import compiled
+
+    grids = sorted({robot.intervals(task) for task in tasks})
+    folder = None
+    if options.hessian == "exact" and compiled.active():
+        folder = compiled.cache_dir(create=False)
+    architectures = list(dict.fromkeys(style.architecture for style in styles if style is not None))
+    costs: dict[int, float] = {}
+    for steps in grids:
+        stored = folder is not None
+        for architecture in (None, *architectures):
+            if not stored or folder is None:
+                break
+            found = compiled.entry(robot, steps, architecture, options.lifting)
+            stored = found is not None and found.library(folder).exists() and found.manifest(folder).exists()
+        costs[steps] = COMPILED_BUILD_COST_IN_SOLVES if stored else BUILD_COST_IN_SOLVES
+    return costs
+
+
+def _all_cheap(costs: dict[int, float]) -> bool:
+    return bool(costs) and all(cost < BUILD_COST_IN_SOLVES for cost in costs.values())
+
+
+def _split_by_grid(by_grid: dict[int, list[int]], workers: int) -> list[list[int]]:
+    """Whole grids to processes, the costliest first to the least loaded (each grid's NLPs built once)."""
+
+    def work(steps: int, indices: list[int]) -> float:
+        # a grid's two NLP builds cost about what two trajectories' solves do; both grow with K
+        return steps * (BUILD_COST_IN_SOLVES + len(indices))
+
+    groups: list[list[int]] = [[] for _ in range(workers)]
+    loads = [0.0] * workers
+    for steps, indices in sorted(by_grid.items(), key=lambda item: (-work(*item), -item[0])):
+        emptiest = loads.index(min(loads))
+        groups[emptiest].extend(indices)
+        loads[emptiest] += work(steps, indices)
+    return [sorted(group) for group in groups if group]
+
+
+def _split_by_task(
+    robot: CollocationRobot, tasks: list[Task], workers: int, costs: dict[int, float]
+) -> list[list[int]]:
+    """Tasks to processes when NLPs are cheap to make (loaded from the compiled-NLP cache): the
+    queries of one task stay together (they share its base solve), the costliest task first to the
+    process where it adds least, counting a grid's NLPs once per process that needs them."""
+    by_task: dict[str, list[int]] = {}
+    for index, task in enumerate(tasks):
+        by_task.setdefault(task.to_json(), []).append(index)
+    units = sorted(
+        by_task.values(), key=lambda indices: (-robot.intervals(tasks[indices[0]]) * len(indices), indices[0])
+    )
+    groups: list[list[int]] = [[] for _ in range(workers)]
+    loads = [0.0] * workers
+    grids: list[set[int]] = [set() for _ in range(workers)]
+    for indices in units:
+        steps = robot.intervals(tasks[indices[0]])
+
+        def added(worker: int, steps: int = steps, count: int = len(indices)) -> float:
+            return steps * (count + (0.0 if steps in grids[worker] else costs[steps]))
+
+        chosen = min(range(workers), key=lambda worker: (loads[worker] + added(worker), worker))
+        loads[chosen] += added(chosen)
+        grids[chosen].add(steps)
+        groups[chosen].extend(indices)
+    return [sorted(group) for group in groups if group]
+
 
 _FORKED_BATCH: tuple[CollocationRobot, list[Task], list[StyleTerm | None], CollocationOptions] | None = None
 """The batch being split, set by the parent just before it forks its children."""
