@@ -107,6 +107,11 @@ def plan(
     with report.progress(description, total=max(len(tasks), 1)) as bar:
         batch = _Batch(robot_model, list(tasks), list(terms), settings, bar.update)
         trajectories = _PLANNERS[entry.planner](batch)
+    if members == 1 and settings.plan_with != "first" and model.method == "ours":
+        report.warn(
+            f"--plan-with {settings.plan_with}: the model has one network (train it with --ensemble K), "
+            "so that network plans alone"
+        )
     if members > 1:  # recorded only where an ensemble planned, so other outputs stay as they were
         planned = {"plan_with": settings.plan_with, "ensemble_members": members}
         trajectories = [replace(t, meta={**t.meta, **planned}) for t in trajectories]

@@ -163,3 +163,36 @@ def test_comparison_lines_say_how_an_ensemble_planned() -> None:
         "K = 1, plans with member 0",
         "K = 5, plans with the mean",
     ]
+
+
+def test_planning_with_the_mean_of_one_network_says_so_and_an_experiment_refuses_it() -> None:
+    from vadcli.commands.experiment import RunSettings
+
+    class Collecting:
+        def __init__(self) -> None:
+            self.warnings: list[str] = []
+
+        def warn(self, message: str) -> None:
+            self.warnings.append(message)
+
+        def info(self, message: str) -> None:
+            pass
+
+        def progress(self, description: str, total: int):  # type: ignore[no-untyped-def]
+            from vadcli.console import NULL_REPORTER
+
+            return NULL_REPORTER.progress(description, total=total)
+
+    robot = VacuumBot()
+    single = untrained_model(robot, seed=1)
+    request = PlanRequest(
+        task=robot.sample_task(np.random.default_rng(0)), target=QueryTarget(VAD(0.5, 0.5, 0.5), "")
+    )
+    report = Collecting()
+    quick = {"base_iterations": 10, "style_iterations": 10}
+    [item] = plan("vacuumbot", [request], single, PlanSettings(plan_with="mean", **quick), report=report)  # type: ignore[arg-type]
+    assert any("one network" in warning for warning in report.warnings)
+    assert "plan_with" not in item.trajectory.meta
+    with pytest.raises(InvalidOptionError, match="add --ensemble K"):
+        RunSettings(plan=PlanSettings(plan_with="mean"))
+    assert RunSettings(plan=PlanSettings(plan_with="mean"), ensemble=3).plan.plan_with == "mean"

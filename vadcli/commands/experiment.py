@@ -135,6 +135,11 @@ class RunSettings:
                 raise InvalidOptionError(
                     f"--{name.replace('_', '-')} must be between 1 and 64, got {getattr(self, name)}"
                 )
+        if self.plan.plan_with != "first" and self.ensemble == 1:
+            raise InvalidOptionError(
+                f"--plan-with {self.plan.plan_with} plans with an ensemble's members: "
+                "add --ensemble K (K > 1)"
+            )
         if self.first_batch < 0:
             raise InvalidOptionError(
                 f"--first-batch must be 0 (as --batch) or positive, got {self.first_batch}"
