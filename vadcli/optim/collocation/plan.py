@@ -125,9 +125,11 @@ def plan_collocation(
     """
     if len(tasks) != len(styles):
         raise InvalidInputError(f"got {len(tasks)} tasks but {len(styles)} styles; they must pair up")
-    workers = parallel_processes(robot, tasks, cache, styles, options) if processes is None else processes
+    workers, costs = (
+        (processes, None) if processes is not None else _split(robot, tasks, cache, styles, options)
+    )
     if workers > 1:
-        return _plan_in_processes(robot, tasks, styles, options, workers, progress)
+        return _plan_in_processes(robot, tasks, styles, options, workers, progress, costs)
     return _plan_here(robot, tasks, styles, options, progress, DEFAULT_CACHE if cache is None else cache)
 
 
@@ -144,21 +146,35 @@ def parallel_processes(
     long-running process keeps its builds instead), this is not a daemonic worker (they may not
     fork) and the machine has more than one core free to this process. ``VAD_PROCESSES=1`` turns it
     off."""
+    return _split(robot, tasks, cache, styles, options)[0]
+
+
+def _split(
+    robot: CollocationRobot,
+    tasks: list[Task],
+    cache: NLPCache | None,
+    styles: list[StyleTerm | None] | None,
+    options: CollocationOptions | None,
+) -> tuple[int, dict[int, float] | None]:
+    """``parallel_processes`` and the ``build_costs`` it looked at (None where it needed none), so
+    that the split does not look them up again."""
     if cache is not None and cache is not DEFAULT_CACHE:
-        return 1
+        return 1, None
     if DEFAULT_CACHE.solvers or "fork" not in multiprocessing.get_all_start_methods():
-        return 1
+        return 1, None
     if multiprocessing.current_process().daemon:
-        return 1
+        return 1, None
     limit = os.environ.get("VAD_PROCESSES", "")
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     if limit.strip().isdigit():
         cores = min(cores, int(limit))
-    grids = {robot.intervals(task) for task in tasks}
-    units = len(grids)
-    if styles is not None and options is not None and _all_cheap(build_costs(robot, tasks, styles, options)):
-        units = len({task.to_json() for task in tasks})
-    return max(1, min(cores, units))
+    units = len({robot.intervals(task) for task in tasks})
+    costs = None
+    if styles is not None and options is not None and cores > 1:
+        costs = build_costs(robot, tasks, styles, options)
+        if _all_cheap(costs):
+            units = len({task.to_json() for task in tasks})
+    return max(1, min(cores, units)), costs
 
 
 def _plan_in_processes(
@@ -168,18 +184,22 @@ def _plan_in_processes(
     options: CollocationOptions,
     workers: int,
     progress: Callable[[int, int], None] | None,
+    costs: dict[int, float] | None = None,
 ) -> list[Trajectory]:
-    """The batch split by grid size into ``workers`` groups of about equal work (each grid's builds and
-    solves, the costliest first to the least loaded group), each planned by ``_plan_here`` in a forked
+    """The batch split into ``workers`` groups of about equal work (by grid size, each grid's builds and
+    solves, the costliest first to the least loaded group; by task where ``costs``, the ``build_costs``
+    looked up when absent, say the NLPs are cheap to make), each planned by ``_plan_here`` in a forked
     child with its own cache; results come back in the order of ``tasks``."""
-    by_grid: dict[int, list[int]] = {}
-    for index, task in enumerate(tasks):
+    for task in tasks:
         robot.validate_task(task)
-        by_grid.setdefault(robot.intervals(task), []).append(index)
-    costs = build_costs(robot, tasks, styles, options)
+    if costs is None:
+        costs = build_costs(robot, tasks, styles, options)
     if _all_cheap(costs):
         groups = _split_by_task(robot, tasks, workers, costs)
     else:
+        by_grid: dict[int, list[int]] = {}
+        for index, task in enumerate(tasks):
+            by_grid.setdefault(robot.intervals(task), []).append(index)
         groups = _split_by_grid(by_grid, workers)
     out: list[Trajectory | None] = [None] * len(tasks)
     done = 0
@@ -226,16 +246,19 @@ def build_costs(
     if options.hessian == "exact" and compiled.active():
         folder = compiled.cache_dir(create=False)
     architectures = list(dict.fromkeys(style.architecture for style in styles if style is not None))
-    costs: dict[int, float] = {}
-    for steps in grids:
-        stored = folder is not None
+
+    def stored(steps: int) -> bool:
+        if folder is None:
+            return False
         for architecture in (None, *architectures):
-            if not stored or folder is None:
-                break
             found = compiled.entry(robot, steps, architecture, options.lifting)
-            stored = found is not None and found.library(folder).exists() and found.manifest(folder).exists()
-        costs[steps] = COMPILED_BUILD_COST_IN_SOLVES if stored else BUILD_COST_IN_SOLVES
-    return costs
+            if found is None or not (found.library(folder).exists() and found.manifest(folder).exists()):
+                return False
+        return True
+
+    return {
+        steps: COMPILED_BUILD_COST_IN_SOLVES if stored(steps) else BUILD_COST_IN_SOLVES for steps in grids
+    }
 
 
 def _all_cheap(costs: dict[int, float]) -> bool:
