@@ -51,6 +51,7 @@ from vadcli.seeding import child_seed, stream
 from vadcli.session.model import ModelRecord, Session, merge_sessions
 
 if TYPE_CHECKING:
+    from vadcli.model.batched import FitSettings
     from vadcli.model.style_net import StyleNet
 
 MAX_ENSEMBLE = 32
@@ -109,6 +110,22 @@ class TrainOptions:
                 "the compiled trainer was not built (vadcli/model/_train.c, needs a C compiler at install); "
                 "train with the torch back end"
             )
+
+    def fit_settings(self, anchor: float = 0.0, trainable: tuple[str, ...] | None = None) -> FitSettings:
+        """The batched trainer's settings of these options (``anchor``: the pull towards a prior's
+        weights; ``trainable``: the parameters trained, None for all)."""
+        from vadcli.model.batched import FitSettings
+
+        return FitSettings(
+            iterations=self.iterations,
+            learning_rate=self.learning_rate,
+            l1=self.l1,
+            check_every=self.check_every,
+            tolerance=self.tolerance,
+            anchor=anchor,
+            trainable=trainable,
+            backend=self.backend,
+        )
 
 
 @dataclass(frozen=True)
@@ -377,22 +394,20 @@ def _fit_compiled(
     """One network in the compiled trainer, as one member of a batched problem (the same arithmetic
     as when it trains batched with others): every label in the batch, weighted by how often
     ``chosen`` names it."""
-    from vadcli.model.batched import FitSettings, fit_stacked
+    from vadcli.model.batched import fit_stacked
 
     sample_weights = np.zeros((1, len(features)))
     np.add.at(sample_weights[0], chosen, 1.0)
     stacked_targets = np.zeros((1, len(features), *targets.shape[1:]))
     stacked_targets[0, chosen] = targets
-    settings = FitSettings(
-        iterations=options.iterations,
-        learning_rate=options.learning_rate,
-        l1=options.l1,
-        check_every=options.check_every,
-        tolerance=options.tolerance,
-        backend="compiled",
-    )
     fits, seconds = fit_stacked(
-        architecture, [weights], features, stacked_targets, sample_weights, settings, progress=progress
+        architecture,
+        [weights],
+        features,
+        stacked_targets,
+        sample_weights,
+        options.fit_settings(),
+        progress=progress,
     )
     fit = fits[0]
     return FitResult(fit.weights, fit.iterations, fit.final_loss, fit.data_loss, seconds)
@@ -433,7 +448,7 @@ def _train_batched(
     report: Reporter,
     prior: ModelRecord | None,
 ) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, dict[str, float | int]]]:
-    from vadcli.model.batched import TRUNK, FitSettings, fit_stacked
+    from vadcli.model.batched import TRUNK, fit_stacked
 
     networks: dict[str, dict[str, np.ndarray]] = {}
     per_network: dict[str, dict[str, float | int]] = {}
@@ -459,16 +474,7 @@ def _train_batched(
             trainable = tuple(n for n in architecture.parameter_shapes() if n not in TRUNK)
         else:
             anchor = options.prior_weight
-    settings = FitSettings(
-        iterations=options.iterations,
-        learning_rate=options.learning_rate,
-        l1=options.l1,
-        check_every=options.check_every,
-        tolerance=options.tolerance,
-        anchor=anchor,
-        trainable=trainable,
-        backend=options.backend,
-    )
+    settings = options.fit_settings(anchor, trainable)
     cap = options.iterations
     description = (
         f"training ({options.method}, {count} labels; {len(trained)} networks batched, "
