@@ -11,14 +11,12 @@ one iterate's loss and gradients, for tests against torch autograd).
 from __future__ import annotations
 
 import ctypes
-import importlib.machinery
-import os
 from dataclasses import dataclass
 from functools import lru_cache
-from pathlib import Path
 
 import numpy as np
 
+from robots.kernels import BYTE_P, DOUBLE_P, INT64_P, load, pointer
 from robots.vacuumbot.model import (
     CONTROL_SCALE,
     FLOOR_TOLERANCE,
@@ -29,43 +27,25 @@ from robots.vacuumbot.model import (
     VacuumBotParameters,
 )
 
-_DOUBLE_P = ctypes.POINTER(ctypes.c_double)
-_BYTE_P = ctypes.POINTER(ctypes.c_uint8)
-_INT64_P = ctypes.POINTER(ctypes.c_int64)
 MAX_COTANGENTS = 8
 
 
-def _find_library() -> Path | None:
-    here = Path(__file__).resolve().parent
-    for suffix in importlib.machinery.EXTENSION_SUFFIXES:
-        candidate = here / f"_rollout{suffix}"
-        if candidate.is_file():
-            return candidate
-    return None
-
-
 def _load() -> ctypes.CDLL | None:
-    if os.environ.get("VAD_NATIVE_ROLLOUT", "1") == "0":
-        return None
-    path = _find_library()
-    if path is None:
-        return None
-    try:
-        library = ctypes.CDLL(str(path))
-    except OSError:
+    library = load(__file__, "_rollout", "VAD_NATIVE_ROLLOUT")
+    if library is None:
         return None
     i64 = ctypes.c_int64
-    library.vb_forward.argtypes = [i64, i64, *[_DOUBLE_P] * 4, _BYTE_P, _DOUBLE_P, _DOUBLE_P]
+    library.vb_forward.argtypes = [i64, i64, *[DOUBLE_P] * 4, BYTE_P, DOUBLE_P, DOUBLE_P]
     library.vb_forward.restype = None
-    library.vb_backward.argtypes = [i64, i64, i64, *[_DOUBLE_P] * 5, _BYTE_P, *[_DOUBLE_P] * 3]
+    library.vb_backward.argtypes = [i64, i64, i64, *[DOUBLE_P] * 5, BYTE_P, *[DOUBLE_P] * 3]
     library.vb_backward.restype = None
     library.vb_objective.argtypes = [
         i64,
         i64,
-        _INT64_P,
-        *[_DOUBLE_P] * 8,
-        _INT64_P,
-        *[_DOUBLE_P] * 7,
+        INT64_P,
+        *[DOUBLE_P] * 8,
+        INT64_P,
+        *[DOUBLE_P] * 7,
     ]
     library.vb_objective.restype = ctypes.c_int
     library.vb_optimise.argtypes = [
@@ -73,13 +53,13 @@ def _load() -> ctypes.CDLL | None:
         i64,
         i64,
         i64,
-        _INT64_P,
-        *[_DOUBLE_P] * 8,
-        _INT64_P,
-        *[_DOUBLE_P] * 5,
-        _BYTE_P,
-        _INT64_P,
-        _BYTE_P,
+        INT64_P,
+        *[DOUBLE_P] * 8,
+        INT64_P,
+        *[DOUBLE_P] * 5,
+        BYTE_P,
+        INT64_P,
+        BYTE_P,
     ]
     library.vb_optimise.restype = ctypes.c_int
     return library
@@ -107,14 +87,6 @@ def _params(p: VacuumBotParameters) -> np.ndarray:
     return block
 
 
-def _ptr(array: np.ndarray) -> ctypes._Pointer:  # type: ignore[type-arg]
-    if array.dtype == np.uint8:
-        return array.ctypes.data_as(_BYTE_P)
-    if array.dtype == np.int64:
-        return array.ctypes.data_as(_INT64_P)
-    return array.ctypes.data_as(_DOUBLE_P)
-
-
 def _c(array: np.ndarray, dtype: type = np.float64) -> np.ndarray:
     return np.ascontiguousarray(array, dtype=dtype)
 
@@ -133,13 +105,13 @@ def forward(
     LIBRARY.vb_forward(
         batch,
         steps,
-        _ptr(initial),
-        _ptr(controls),
-        _ptr(dt),
-        _ptr(decay),
-        _ptr(mask),
-        _ptr(params),
-        _ptr(states),
+        pointer(initial),
+        pointer(controls),
+        pointer(dt),
+        pointer(decay),
+        pointer(mask),
+        pointer(params),
+        pointer(states),
     )
     return states
 
@@ -169,15 +141,15 @@ def backward(
         cotangents,
         batch,
         steps,
-        _ptr(grad_states),
-        _ptr(states),
-        _ptr(controls),
-        _ptr(dt),
-        _ptr(decay),
-        _ptr(mask),
-        _ptr(params),
-        _ptr(grad_controls),
-        _ptr(grad_dt),
+        pointer(grad_states),
+        pointer(states),
+        pointer(controls),
+        pointer(dt),
+        pointer(decay),
+        pointer(mask),
+        pointer(params),
+        pointer(grad_controls),
+        pointer(grad_dt),
     )
     return grad_controls, grad_dt
 
@@ -356,12 +328,12 @@ def optimise(problem: LoopProblem, iterations: int, check_every: int) -> LoopRes
         steps,
         iterations,
         check_every,
-        *(_ptr(a) for a in (horizons, initial, controls, logit, dust, alpha, target)),
-        _ptr(_params(problem.parameters)),
-        _ptr(config),
-        _ptr(spec),
-        _ptr(weights),
-        *(_ptr(a) for a in (best_controls, best_logit, best, best_g, found, used, converged)),
+        *(pointer(a) for a in (horizons, initial, controls, logit, dust, alpha, target)),
+        pointer(_params(problem.parameters)),
+        pointer(config),
+        pointer(spec),
+        pointer(weights),
+        *(pointer(a) for a in (best_controls, best_logit, best, best_g, found, used, converged)),
     )
     if status != 0:
         raise ValueError(f"the compiled optimiser refused the problem (status {status})")
@@ -390,12 +362,12 @@ def objective(problem: LoopProblem, variables: np.ndarray) -> dict[str, np.ndarr
     status = LIBRARY.vb_objective(
         batch,
         steps,
-        *(_ptr(a) for a in (horizons, initial, variables, logit, dust, alpha, target)),
-        _ptr(_params(problem.parameters)),
-        _ptr(_c(problem.config)),
-        _ptr(spec),
-        _ptr(weights),
-        *(_ptr(out[name]) for name in out),
+        *(pointer(a) for a in (horizons, initial, variables, logit, dust, alpha, target)),
+        pointer(_params(problem.parameters)),
+        pointer(_c(problem.config)),
+        pointer(spec),
+        pointer(weights),
+        *(pointer(out[name]) for name in out),
     )
     if status != 0:
         raise ValueError(f"the compiled objective refused the problem (status {status})")

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import torch
 
+from robots import kernels
 from robots.vacuumbot import VacuumBot, native
 from robots.vacuumbot.fast_rollout import Probe, fast_rollout
 from robots.vacuumbot.model import perceive_states, tip_position
@@ -168,7 +169,7 @@ def use(implementation: str, monkeypatch: pytest.MonkeyPatch) -> None:
 def test_the_compiled_rollout_kernel_was_built() -> None:
     # `make install` compiles it; without it every optimisation silently runs 2-3x slower.
     require_kernel()
-    assert native.LIBRARY is not None and native._find_library() is not None
+    assert native.LIBRARY is not None and kernels.find(native.__file__, "_rollout") is not None
 
 
 @pytest.mark.parametrize("implementation", IMPLEMENTATIONS)

@@ -11,77 +11,57 @@ autograd). Weights travel as one flat float64 vector per member, blocks in the o
 from __future__ import annotations
 
 import ctypes
-import importlib.machinery
 import math
-import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from robots.kernels import BYTE_P, DOUBLE_P, INT64_P, load, pointer
 from vadcli.model.network import Architecture
 
-_DOUBLE_P = ctypes.POINTER(ctypes.c_double)
-_BYTE_P = ctypes.POINTER(ctypes.c_uint8)
-_INT64_P = ctypes.POINTER(ctypes.c_int64)
 BLOCKS = ("waypoint.weight", "waypoint.bias", "hidden.weight", "hidden.bias", "head.weight", "head.bias")
 """The kernel's six parameter blocks, in its order (a cost network has no head blocks)."""
 
 
-def _find_library() -> Path | None:
-    here = Path(__file__).resolve().parent
-    for suffix in importlib.machinery.EXTENSION_SUFFIXES:
-        candidate = here / f"_train{suffix}"
-        if candidate.is_file():
-            return candidate
-    return None
-
-
 def _load() -> ctypes.CDLL | None:
-    if os.environ.get("VAD_NATIVE_TRAIN", "1") == "0":
-        return None
-    path = _find_library()
-    if path is None:
-        return None
-    try:
-        library = ctypes.CDLL(str(path))
-    except OSError:
+    library = load(__file__, "_train", "VAD_NATIVE_TRAIN")
+    if library is None:
         return None
     i64, f64 = ctypes.c_int64, ctypes.c_double
-    batch_arguments: list[Any] = [i64, _INT64_P, i64, i64, _DOUBLE_P, _BYTE_P, _DOUBLE_P, _DOUBLE_P]
+    batch_arguments: list[Any] = [i64, INT64_P, i64, i64, DOUBLE_P, BYTE_P, DOUBLE_P, DOUBLE_P]
     library.vt_loss.argtypes = [
         *batch_arguments,
-        _DOUBLE_P,  # params
-        _DOUBLE_P,  # anchor
+        DOUBLE_P,  # params
+        DOUBLE_P,  # anchor
         f64,
         f64,
-        _BYTE_P,
-        _DOUBLE_P,
-        _DOUBLE_P,
-        _DOUBLE_P,
+        BYTE_P,
+        DOUBLE_P,
+        DOUBLE_P,
+        DOUBLE_P,
     ]
     library.vt_loss.restype = ctypes.c_int
     library.vt_fit.argtypes = [
         *batch_arguments,
-        _DOUBLE_P,  # anchor
+        DOUBLE_P,  # anchor
         f64,
         f64,
-        _BYTE_P,
-        f64,
-        i64,
-        i64,
+        BYTE_P,
         f64,
         i64,
-        _DOUBLE_P,
-        _DOUBLE_P,
-        _DOUBLE_P,
-        _INT64_P,
-        _DOUBLE_P,
-        _BYTE_P,
-        _DOUBLE_P,
-        _DOUBLE_P,
+        i64,
+        f64,
+        i64,
+        DOUBLE_P,
+        DOUBLE_P,
+        DOUBLE_P,
+        INT64_P,
+        DOUBLE_P,
+        BYTE_P,
+        DOUBLE_P,
+        DOUBLE_P,
     ]
     library.vt_fit.restype = ctypes.c_int
     return library
@@ -97,16 +77,6 @@ def available() -> bool:
 BACKENDS = ("compiled", "torch")
 DEFAULT_BACKEND = "compiled" if LIBRARY is not None else "torch"
 """The compiled trainer wherever it was built (or ``VAD_NATIVE_TRAIN=0`` hides it), else torch."""
-
-
-def _ptr(array: np.ndarray | None) -> ctypes._Pointer | None:  # type: ignore[type-arg]
-    if array is None:
-        return None
-    if array.dtype == np.uint8:
-        return array.ctypes.data_as(_BYTE_P)
-    if array.dtype == np.int64:
-        return array.ctypes.data_as(_INT64_P)
-    return array.ctypes.data_as(_DOUBLE_P)
 
 
 def _check(code: int) -> None:
@@ -168,13 +138,13 @@ class Batch:
             raise ValueError("features, mask, weights and targets disagree in their sizes")
         return [
             members,
-            _ptr(_spec(architecture)),
+            pointer(_spec(architecture)),
             batch,
             steps,
-            _ptr(self.features),
-            _ptr(self.mask),
-            _ptr(self.weights),
-            _ptr(self.targets),
+            pointer(self.features),
+            pointer(self.mask),
+            pointer(self.weights),
+            pointer(self.targets),
         ]
 
 
@@ -213,14 +183,14 @@ def loss_and_gradient(
     loss, data, grad = np.zeros(members), np.zeros(members), np.zeros_like(params)
     code = _library().vt_loss(
         *batch.arguments(architecture),
-        _ptr(params),
-        _ptr(anchor_c),
+        pointer(params),
+        pointer(anchor_c),
         float(pull),
         float(l1),
-        _ptr(_trainable(architecture, trainable)),
-        _ptr(loss),
-        _ptr(data),
-        _ptr(grad),
+        pointer(_trainable(architecture, trainable)),
+        pointer(loss),
+        pointer(data),
+        pointer(grad),
     )
     _check(code)
     return loss, data, grad
@@ -278,22 +248,22 @@ def fit_until(
     anchor_c = None if anchor is None else np.ascontiguousarray(anchor, dtype=np.float64)
     code = _library().vt_fit(
         *batch.arguments(architecture),
-        _ptr(anchor_c),
+        pointer(anchor_c),
         float(pull),
         float(l1),
-        _ptr(_trainable(architecture, trainable)),
+        pointer(_trainable(architecture, trainable)),
         float(learning_rate),
         int(cap),
         int(check_every),
         float(tolerance),
         int(until),
-        _ptr(state.params),
-        _ptr(state.first),
-        _ptr(state.second),
-        _ptr(state.iterations),
-        _ptr(state.last_check),
-        _ptr(state.active),
-        _ptr(state.loss),
-        _ptr(state.data),
+        pointer(state.params),
+        pointer(state.first),
+        pointer(state.second),
+        pointer(state.iterations),
+        pointer(state.last_check),
+        pointer(state.active),
+        pointer(state.loss),
+        pointer(state.data),
     )
     _check(code)
