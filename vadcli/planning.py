@@ -146,10 +146,10 @@ def style_terms(
 ) -> list[StyleTerm]:
     """The style term of each target (α in the robot's unit; an ensemble's members as ``plan_with``
     says, ``vadcli.model.network.PLAN_WITH``)."""
-    from vadcli.model.records import style_term
+    from vadcli.model.records import style_terms as model_style_terms
 
     weight = alpha * entry.alpha_unit
-    return [style_term(model, target.vad, weight, target.name, plan_with) for target in targets]
+    return model_style_terms(model, [(target.vad, target.name) for target in targets], weight, plan_with)
 
 
 def failed(items: Sequence[StoredTrajectory]) -> list[int]:

@@ -6,6 +6,8 @@ PyTorch's default init) and predictions use the numpy forward pass of ``vadcli.m
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from robots.base import Robot
@@ -93,17 +95,30 @@ def initial_weights(architecture: Architecture, seed: int) -> dict[str, np.ndarr
 def style_term(
     model: ModelRecord, target: VAD, alpha: float, emotion: str = "", plan_with: str = "first"
 ) -> StyleTerm:
-    """The style cost for one trajectory: ours uses the target VAD (with an ensemble, as ``plan_with``
+    """The style cost for one trajectory (``style_terms`` for one target)."""
+    return style_terms(model, [(target, emotion)], alpha, plan_with)[0]
+
+
+def style_terms(
+    model: ModelRecord, targets: Sequence[tuple[VAD, str]], alpha: float, plan_with: str = "first"
+) -> list[StyleTerm]:
+    """The style cost of each (target VAD, emotion name): ours uses the target VAD, with the one
+    network the model plans with, made once for all of them (with an ensemble, as ``plan_with``
     says: ``PLAN_WITH``); SEP uses the named emotion's net."""
     architecture = Architecture.from_dict(dict(model.architecture))
     if plan_with not in PLAN_WITH:
         raise InvalidInputError(f"plan with one of {', '.join(PLAN_WITH)}, not {plan_with!r}")
     if model.method == "ours":
+        weights = dict(model.networks["vad"])
         members = ensemble_members(model) if plan_with != "first" else []
         if len(members) > 1:
-            stacked, weights = stack_members(architecture, members, plan_with)  # type: ignore[arg-type]
-            return StyleTerm(stacked, weights, target.as_array(), alpha)
-        return StyleTerm(architecture, dict(model.networks["vad"]), target.as_array(), alpha)
+            architecture, weights = stack_members(architecture, members, plan_with)  # type: ignore[arg-type]
+        return [StyleTerm(architecture, weights, target.as_array(), alpha) for target, _ in targets]
+    return [_emotion_term(model, architecture, emotion, alpha) for _, emotion in targets]
+
+
+def _emotion_term(model: ModelRecord, architecture: Architecture, emotion: str, alpha: float) -> StyleTerm:
+    """A SEP / SEP-ALL model's style cost: the named emotion's cost network."""
     if not emotion:
         raise InvalidInputError(
             f"a {model.method} model only knows its emotions ({', '.join(sorted(model.networks))}); "
