@@ -12,6 +12,7 @@ import typer
 
 from robots.vacuumbot import VacuumBot
 from vadcli.commands import label, query, train
+from vadcli.console import NullReporter
 from vadcli.planning import PlanSettings
 from vadcli.session.model import Label, Session, StoredTrajectory
 from vadcli.types import VAD
@@ -100,3 +101,13 @@ def with_target_names(session: Session, names: list[str]) -> Session:
     ]
     out = Session(robot=session.robot, robot_spec=session.robot_spec).with_trajectories(items)
     return out.with_labels(session.labels)
+
+
+class WarningsReporter(NullReporter):
+    """A reporter that keeps the warnings it is given (``messages``) and says nothing else."""
+
+    def __init__(self) -> None:
+        self.messages: list[str] = []
+
+    def warn(self, message: str) -> None:
+        self.messages.append(message)

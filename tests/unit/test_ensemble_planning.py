@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from robots.vacuumbot import VacuumBot
+from tests.helpers import WarningsReporter
 from vadcli.errors import InvalidInputError, InvalidOptionError
 from vadcli.model.network import Architecture, StyleTerm, forward, stack_members, style_cost
 from vadcli.model.records import default_architecture, initial_weights, style_term, untrained_model
@@ -168,30 +169,15 @@ def test_comparison_lines_say_how_an_ensemble_planned() -> None:
 def test_planning_with_the_mean_of_one_network_says_so_and_an_experiment_refuses_it() -> None:
     from vadcli.commands.experiment import RunSettings
 
-    class Collecting:
-        def __init__(self) -> None:
-            self.warnings: list[str] = []
-
-        def warn(self, message: str) -> None:
-            self.warnings.append(message)
-
-        def info(self, message: str) -> None:
-            pass
-
-        def progress(self, description: str, total: int):  # type: ignore[no-untyped-def]
-            from vadcli.console import NULL_REPORTER
-
-            return NULL_REPORTER.progress(description, total=total)
-
     robot = VacuumBot()
     single = untrained_model(robot, seed=1)
     request = PlanRequest(
         task=robot.sample_task(np.random.default_rng(0)), target=QueryTarget(VAD(0.5, 0.5, 0.5), "")
     )
-    report = Collecting()
+    report = WarningsReporter()
     quick = {"base_iterations": 10, "style_iterations": 10}
     [item] = plan("vacuumbot", [request], single, PlanSettings(plan_with="mean", **quick), report=report)  # type: ignore[arg-type]
-    assert any("one network" in warning for warning in report.warnings)
+    assert any("one network" in warning for warning in report.messages)
     assert "plan_with" not in item.trajectory.meta
     with pytest.raises(InvalidOptionError, match="add --ensemble K"):
         RunSettings(plan=PlanSettings(plan_with="mean"))

@@ -6,10 +6,9 @@ import numpy as np
 import pytest
 import torch
 
-from tests.helpers import small_session, with_target_names
+from tests.helpers import WarningsReporter, small_session, with_target_names
 from vadcli.commands import query, train
 from vadcli.commands.train import TrainOptions, fit_network
-from vadcli.console import NULL_REPORTER
 from vadcli.errors import InvalidInputError, InvalidOptionError
 from vadcli.model.batched import FitSettings, fit_stacked, stack, stacked_forward
 from vadcli.model.records import ensemble_members, ensemble_size, predict, predict_with_spread
@@ -228,28 +227,17 @@ def test_uncertainty_strategies_cover_where_the_ensemble_is_unsure() -> None:
     assert [t.vad for t in plain] == [t.vad for t in active]
 
 
-class _Warnings:
-    def __init__(self) -> None:
-        self.messages: list[str] = []
-
-    def warn(self, message: str) -> None:
-        self.messages.append(message)
-
-    def __getattr__(self, name: str):  # type: ignore[no-untyped-def]
-        return getattr(NULL_REPORTER, name)
-
-
 def test_choose_reads_the_ensemble_and_says_when_it_falls_back() -> None:
     session = small_session(3)
     single = train.run([session], TrainOptions(iterations=100)).model
     ensemble = train.run([session], TrainOptions(iterations=100, ensemble=3)).model
     options = query.QueryOptions(batch=4, strategy="disagreement", seed=3, round=1)
-    report = _Warnings()
+    report = WarningsReporter()
     fallback, _ = query.choose([session], options, single, report=report)  # type: ignore[arg-type]
     assert len(report.messages) == 1 and "no ensemble" in report.messages[0]
     active, _ = query.choose([session], query.QueryOptions(batch=4, strategy="active", seed=3, round=1))
     assert [t.vad for t in fallback] == [t.vad for t in active]
-    report = _Warnings()
+    report = WarningsReporter()
     informed, _ = query.choose([session], options, ensemble, report=report)  # type: ignore[arg-type]
     assert report.messages == [] and [t.vad for t in informed] != [t.vad for t in active]
 
