@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 from robots.cassie import Cassie, CassieParameters
+from vadcli.atomic import file_sha256
 from vadcli.model.network import Architecture
 from vadcli.optim.collocation import CollocationOptions, IpoptSolver, NLPCache, Transcription, compiled
 
@@ -149,7 +150,7 @@ def test_a_tampered_library_is_detected_and_rebuilt(
     assert "SHA-256" in capsys.readouterr().err
     assert compiled.COUNTS.compiled == built + 1  # rebuilt (VAD_COMPILE=now) ...
     record = json.loads(found.manifest(copy / "casadi").read_text())
-    assert record["library_sha256"] == compiled._sha256(library)  # ... and its new hash recorded
+    assert record["library_sha256"] == file_sha256(library)  # ... and its new hash recorded
     assert NLPCache(compiled=True).get(_robot(), STEPS, None, CollocationOptions(), "base").compiled
 
 

@@ -50,6 +50,8 @@ from typing import TYPE_CHECKING, Any
 import casadi as ca
 import numpy as np
 
+from vadcli.atomic import file_sha256
+
 if TYPE_CHECKING:
     from vadcli.model.network import Architecture
     from vadcli.optim.collocation.problem import CollocationRobot
@@ -239,14 +241,6 @@ def entry(
     return Entry(description, key)
 
 
-def _sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with path.open("rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
-
-
 def _remove(*paths: Path) -> None:
     for path in paths:
         path.unlink(missing_ok=True)
@@ -268,7 +262,7 @@ def load(found: Entry, transcription: Transcription) -> dict[str, ca.Function] |
         return None
     try:
         record = json.loads(manifest.read_text())
-        if record.get("key") != found.key or record.get("library_sha256") != _sha256(library):
+        if record.get("key") != found.key or record.get("library_sha256") != file_sha256(library):
             raise ValueError("its SHA-256 does not match the manifest")
         functions = {name: ca.external(name, str(library)) for name in FUNCTIONS}
         mismatch = verify(functions, transcription, np.random.default_rng())
@@ -456,8 +450,8 @@ def compile_entry(found: Entry, folder: Path) -> bool:
         record = {
             "key": found.key,
             "description": found.description,
-            "library_sha256": _sha256(built),
-            "source_sha256": _sha256(source),
+            "library_sha256": file_sha256(built),
+            "source_sha256": file_sha256(source),
             "source_lines": sum(1 for _ in source.open()),
             "casadi": _CASADI_VERSION,
             "compiler": tool[1],
