@@ -28,12 +28,14 @@ runs the batches on compiled NLPs from ``$VAD_CACHE_DIR`` (compiled first if mis
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -70,15 +72,18 @@ def run(
     seed: int = 0,
     model: str = "random",
     compiled: bool = False,
+    kernels: bool | None = None,
 ) -> list[dict[str, Any]]:
     """Rows of measurements (see the module docstring); ``repeats`` >= 1 batches of ``tasks`` queries
     with a ``model`` "random" or "trained" network; with ``compiled``, NLPs from the compiled-NLP
-    cache (``$VAD_CACHE_DIR``; filled first if it lacks them, which is not timed)."""
+    cache (``$VAD_CACHE_DIR``; filled first if it lacks them, which is not timed); ``kernels`` True:
+    the compiled pooling kernels (compiled first if missing, not timed), False: none
+    (``VAD_NO_COMPILE=1``), None: as the environment says."""
     import torch
 
     from robots.cassie import Cassie, CassieParameters
     from vadcli.model.style_net import Architecture, StyleNet, StyleTerm
-    from vadcli.optim.collocation import CollocationOptions, NLPCache, plan_collocation
+    from vadcli.optim.collocation import CollocationOptions, NLPCache
 
     torch.set_num_threads(1)
     robot = Cassie(CassieParameters(phases=phases))
@@ -97,18 +102,46 @@ def run(
     ]
     options = CollocationOptions()
     if compiled:  # fill the compiled-NLP cache for these grids (a cold compile, not timed)
-        previous = os.environ.get("VAD_COMPILE")
-        os.environ["VAD_COMPILE"] = "now"
-        filling = NLPCache(compiled=True)
-        for task, style in zip(batch, styles, strict=True):
-            steps = robot.intervals(task)
-            filling.get(robot, steps, None, options, "base")
-            filling.get(robot, steps, architecture if style else None, options, "style")
-        if previous is None:
-            del os.environ["VAD_COMPILE"]
-        else:
-            os.environ["VAD_COMPILE"] = previous
-    cache = NLPCache(compiled=compiled)
+        with _environment(VAD_COMPILE="now"):
+            filling = NLPCache(compiled=True)
+            for task, style in zip(batch, styles, strict=True):
+                steps = robot.intervals(task)
+                filling.get(robot, steps, None, options, "base")
+                filling.get(robot, steps, architecture if style else None, options, "style")
+    if kernels:
+        from vadcli.optim.collocation.transcription import Transcription
+
+        with _environment(VAD_COMPILE="now", VAD_NO_COMPILE=None):
+            for steps in sorted({robot.intervals(task) for task in batch}):
+                Transcription(robot, steps, architecture).derivatives  # noqa: B018 (compiles the kernels)
+    with _environment(**({} if kernels is None else {"VAD_NO_COMPILE": None if kernels else "1"})):
+        return _batches(robot, batch, styles, options, NLPCache(compiled=compiled), repeats, tasks)
+
+
+@contextlib.contextmanager
+def _environment(**changes: str | None) -> Iterator[None]:
+    """Set (a value) or remove (None) environment variables for a while, then restore them."""
+    saved = {name: os.environ.get(name) for name in changes}
+
+    def put(values: dict[str, str | None]) -> None:
+        for name, value in values.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+
+    put(changes)
+    try:
+        yield
+    finally:
+        put(saved)
+
+
+def _batches(
+    robot: Any, batch: list[Any], styles: list[Any], options: Any, cache: Any, repeats: int, tasks: int
+) -> list[dict[str, Any]]:
+    from vadcli.optim.collocation import plan_collocation
+
     base_times: list[float] = []
     style_times: list[float] = []
     base_iterations: list[int] = []
@@ -305,20 +338,41 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--compiled", action="store_true", help="batches on compiled NLPs from $VAD_CACHE_DIR (filled first)"
     )
+    parser.add_argument(
+        "--kernels",
+        choices=("both", "on", "off"),
+        default="both",
+        help="compiled pooling kernels (filled first) or CasADi's functions; both: off, then on",
+    )
     args, _ = parser.parse_known_args(argv)
     load = os.getloadavg()[0]
     grid = "release grid" if args.phases is None else f"{args.phases} phases for every task"
     if args.repeats > 0:
+        choices = {"both": (False, True), "on": (True,), "off": (False,)}[args.kernels]
         for model in (args.model,) if args.model else ("random", "trained"):
-            rows = run(
-                args.repeats, tasks=args.tasks, phases=args.phases, model=model, compiled=args.compiled
-            )
-            print_table(
-                rows,
-                f"Cassie collocation, {model} network ({grid}{', compiled NLPs' if args.compiled else ''}; "
-                "release: base 0.9-5.8 s, "
-                "style 1.3-6.3 s, + ~3 s build per trajectory)",
-            )
+            medians = {}
+            for kernels in choices:
+                rows = run(
+                    args.repeats,
+                    tasks=args.tasks,
+                    phases=args.phases,
+                    model=model,
+                    compiled=args.compiled,
+                    kernels=kernels,
+                )
+                medians[kernels] = next(r["median_s"] for r in rows if r["case"] == "style solve")
+                print_table(
+                    rows,
+                    f"Cassie collocation, {model} network ({grid}"
+                    f"{', compiled NLPs' if args.compiled else ''}; "
+                    f"pooling kernels {'on' if kernels else 'off'}; "
+                    "release: base 0.9-5.8 s, style 1.3-6.3 s, + ~3 s build per trajectory)",
+                )
+            if len(medians) == 2:
+                print(
+                    f"style solve median, {model} network: kernels off {medians[False]:.3f} s, on "
+                    f"{medians[True]:.3f} s ({medians[False] / medians[True]:.2f}x)"
+                )
     if args.serialisation:
         for row in serialisation():
             print("  ".join(f"{k}={_format(v)}" for k, v in row.items()))

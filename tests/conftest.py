@@ -1,4 +1,4 @@
-"""Shared fixtures. Tests run on one torch thread, and never touch the user's real vad data folder."""
+"""Shared fixtures. Tests run on one torch thread and never touch the user's vad data or cache folders."""
 
 from __future__ import annotations
 
@@ -8,6 +8,8 @@ import tempfile
 import pytest
 
 os.environ["VAD_DATA_DIR"] = tempfile.mkdtemp(prefix="vad-test-data-")
+os.environ.setdefault("VAD_CACHE_DIR", tempfile.mkdtemp(prefix="vad-test-cache-"))
+"""Compiled kernels and NLPs of the tests go to a cache of their own (the workers share the controller's)."""
 
 
 @pytest.fixture(autouse=True, scope="session")

@@ -414,7 +414,8 @@ def _rebuild(description: dict[str, Any]) -> tuple[Any, Transcription]:
     robot = named(description["robot"])(named(description["parameters_type"])(**description["parameters"]))
     architecture = description["architecture"]
     network = None if architecture is None else Architecture.from_dict(architecture)
-    return robot, Transcription(robot, description["steps"], network, description["lifting"])
+    steps, lifting = description["steps"], description["lifting"]
+    return robot, Transcription(robot, steps, network, lifting, compiled_kernels=False)
 
 
 def compile_entry(found: Entry, folder: Path) -> bool:

@@ -55,12 +55,12 @@ class _Pool:
 
     ``blocks``: the Jacobian (T and one waypoint's state (S + 1), c (H1), weights) -> (2 H1, S + 1)
     and the Lagrangian Hessian (the same, mu (H1), nu (H1), c, weights) -> (S + 1, S + 1) of that
-    waypoint's terms; ``assemble``: the K blocks side by side -> the Jacobian rows (2 H1, n) and the
-    Hessian (n, n) over the decision vector.
+    waypoint's terms (SX functions, or the same compiled: ``kernels``), mapped over the K waypoints;
+    ``assemble_jacobian`` and ``assemble_hessian`` lay the K blocks out as the Jacobian rows (2 H1, n)
+    and the Hessian (n, n) over the decision vector.
     """
 
     blocks: tuple[ca.Function, ca.Function]
-    assemble: tuple[ca.Function, ca.Function]
     steps: int
     n_states: int
     multipliers: slice
@@ -76,7 +76,7 @@ class _Pool:
 
     def jacobian(self, x: ca.MX, p: ca.MX) -> ca.MX:
         blocks = self.blocks[0].map(self.steps)(self._local(x), p[self.shift], p[self.weights])
-        return self.assemble[0](blocks)
+        return assemble_jacobian(blocks, self.steps, self.n_states, int(x.numel()))
 
     def hessian(self, x: ca.MX, p: ca.MX, lam_g: ca.MX) -> ca.MX:
         multipliers = lam_g[self.multipliers]
@@ -84,7 +84,46 @@ class _Pool:
         blocks = self.blocks[1].map(self.steps)(
             self._local(x), multipliers[:width], multipliers[width:], p[self.shift], p[self.weights]
         )
-        return self.assemble[1](blocks)
+        return assemble_hessian(blocks, self.steps, self.n_states, int(x.numel()))
+
+
+def _columns(steps: int, span: int) -> tuple[list[int], list[int]]:
+    """Of K blocks of ``span`` columns side by side: each block's first column, and all the others."""
+    first = [n * span for n in range(steps)]
+    return first, [n * span + j for n in range(steps) for j in range(1, span)]
+
+
+def _column_sum(matrix: ca.MX) -> ca.MX:
+    """The columns' sum, left to right (0 + c_1 + c_2 + ...: the order of Python's ``sum``)."""
+    return ca.mtimes(matrix, ca.DM.ones(matrix.size2(), 1))
+
+
+def assemble_jacobian(blocks: ca.MX, steps: int, n_states: int, size: int) -> ca.MX:
+    """The pooling equalities' Jacobian rows (2 H1, n) from the K (2 H1, S + 1) blocks side by side:
+    T's column is the blocks' first columns summed, each waypoint's state columns are its block's
+    others, then the controls' (none) and [m, q]'s (the identity). Nonzeros are copied, not computed
+    (an SX function of one assignment per entry took a seventh of the Jacobian's time)."""
+    first, others = _columns(steps, n_states + 1)
+    rows = blocks.size1()
+    rest = size - 1 - n_states * steps - rows
+    return ca.horzcat(_column_sum(blocks[:, first]), blocks[:, others], ca.MX(rows, rest), ca.MX.eye(rows))
+
+
+def assemble_hessian(blocks: ca.MX, steps: int, n_states: int, size: int) -> ca.MX:
+    """The pooling equalities' Lagrangian Hessian (n, n) from the K (S + 1, S + 1) blocks side by side:
+    T's entry is the blocks' first entries summed, its row and column each waypoint's first row and
+    column, and each waypoint's state block on the diagonal."""
+    span = n_states + 1
+    first, others = _columns(steps, span)
+    tail = size - 1 - n_states * steps
+    states = blocks[1:, others]  # (S, K S): the diagonal blocks side by side
+    rows, columns = states.sparsity().get_triplet()
+    shifted = [row + (column // n_states) * n_states for row, column in zip(rows, columns, strict=True)]
+    diagonal = ca.Sparsity.triplet(n_states * steps, n_states * steps, shifted, columns)
+    block_diagonal = ca.MX(diagonal, states.nz[:])  # the same nonzeros in the same (column) order
+    top = ca.horzcat(_column_sum(blocks[0, first]), blocks[0, others], ca.MX(1, tail))
+    middle = ca.horzcat(ca.vec(blocks[1:, first]), block_diagonal, ca.MX(n_states * steps, tail))
+    return ca.vertcat(top, middle, ca.MX(tail, size))
 
 
 def _pool_derivatives(
@@ -94,14 +133,15 @@ def _pool_derivatives(
     n_states: int,
     n_weights: int,
     size: int,
-) -> tuple[tuple[ca.Function, ca.Function], tuple[ca.Function, ca.Function]]:
-    """The ``blocks`` and ``assemble`` functions of ``_Pool`` for the pooling equalities
+) -> tuple[ca.Function, ca.Function]:
+    """The ``blocks`` of ``_Pool`` for the pooling equalities
     ``m - mean_n h_n`` and ``q - sum_n exp(h_n - c)`` (decision vector of size ``size``; m and q are
     its last 2 H1).
 
     Each waypoint's h depends only on its own state and T, so the Jacobian is a row of
     2 H1 x (S + 1) blocks and the Hessian a sum of (S + 1) x (S + 1) blocks: derived once on a
-    one-waypoint function, evaluated for every waypoint by ``map`` and assembled. (CasADi's own
+    one-waypoint function, evaluated for every waypoint by ``map`` and assembled (``assemble_jacobian``,
+    ``assemble_hessian``). (CasADi's own
     colouring of these dense rows takes ~10x longer to build; inlining the K blocks into one
     expression made the NLP's largest functions, slow to build and to load.)
     """
@@ -124,28 +164,7 @@ def _pool_derivatives(
         ca.Function("pool_jacobian_block", [local, c, w], [ca.jacobian(terms, local)]),
         ca.Function("pool_hessian_block", [local, mu, nu, c, w], [ca.hessian(lagrangian, local)[0]]),
     )
-    all_jacobians = ca.SX.sym("jacobians", blocks[0].map(steps).sparsity_out(0))
-    all_hessians = ca.SX.sym("hessians", blocks[1].map(steps).sparsity_out(0))
-    span = n_states + 1
-    jacobians = [all_jacobians[:, n * span : (n + 1) * span] for n in range(steps)]
-    hessians = [all_hessians[:, n * span : (n + 1) * span] for n in range(steps)]
-    rest = size - 1 - n_states * steps - 2 * width  # the controls
-    jacobian = ca.horzcat(
-        sum(j[:, 0] for j in jacobians),
-        *[j[:, 1:] for j in jacobians],
-        ca.SX(2 * width, rest),
-        ca.SX.eye(2 * width),
-    )
-    tail = size - 1 - n_states * steps
-    top = ca.horzcat(sum(h[0, 0] for h in hessians), *[h[0, 1:] for h in hessians], ca.SX(1, tail))
-    middle = ca.horzcat(ca.vertcat(*[h[1:, 0] for h in hessians]), ca.diagcat(*[h[1:, 1:] for h in hessians]))
-    middle = ca.horzcat(middle, ca.SX(n_states * steps, tail))
-    hessian = ca.vertcat(top, middle, ca.SX(tail, size))
-    assemble = (
-        ca.Function("pool_jacobian", [all_jacobians], [jacobian]),
-        ca.Function("pool_hessian", [all_hessians], [hessian]),
-    )
-    return blocks, assemble
+    return blocks
 
 
 @dataclass(frozen=True)
@@ -172,7 +191,7 @@ def _jacobian_and_hessian(pieces: _Pieces, pool: _Pool | None, with_hessian: boo
     other blocks are differentiated by CasADi, block by block (colouring the whole Jacobian at once,
     dense rows and the final time's dense column together, takes ~10 s). With ``pool`` the functions
     are MX graphs over SX functions: the rest of the NLP, ``pool.blocks`` mapped over the waypoints
-    and ``pool.assemble``; every entry is computed by the same arithmetic as one inlined expression.
+    and their assembly; every entry is computed by the same arithmetic as one inlined expression.
     """
     blocks = [*pieces.equalities, *pieces.inequalities]
     g = ca.vertcat(*blocks)
@@ -255,11 +274,15 @@ class Transcription:
         architecture: Architecture | None,
         lifting: Lifting = "pool",
         exact_hessian: bool = True,
+        compiled_kernels: bool = True,
     ) -> None:
+        """``compiled_kernels``: evaluate the pooling blocks with compiled kernels when the cache has
+        them (``kernels``; the same numbers, bit for bit); off where the NLP's C is generated whole."""
         self.dimensions = size = Dimensions.of(robot)
         self.steps = steps
         self.architecture = architecture
         self.lifting: Lifting = lifting if architecture is not None else "none"
+        self.compiled_kernels = compiled_kernels
         duration = ca.SX.sym("T")
         states = ca.SX.sym("X", size.states, steps)
         controls = ca.SX.sym("U", size.controls, steps)
@@ -352,8 +375,12 @@ class Transcription:
         if self._derivative_inputs is None:
             return {}
         pieces, pool, pool_inputs, exact_hessian = self._derivative_inputs
-        blocks, assemble = _pool_derivatives(*pool_inputs)
-        return _jacobian_and_hessian(pieces, pool(blocks=blocks, assemble=assemble), exact_hessian)
+        blocks = _pool_derivatives(*pool_inputs)
+        if self.compiled_kernels:
+            from vadcli.optim.collocation.kernels import kernels
+
+            blocks = kernels(blocks)
+        return _jacobian_and_hessian(pieces, pool(blocks=blocks), exact_hessian)
 
     @functools.cached_property
     def evaluate(self) -> ca.Function:
