@@ -9,7 +9,9 @@ import pytest
 
 os.environ["VAD_DATA_DIR"] = tempfile.mkdtemp(prefix="vad-test-data-")
 os.environ.setdefault("VAD_CACHE_DIR", tempfile.mkdtemp(prefix="vad-test-cache-"))
-"""Compiled kernels and NLPs of the tests go to a cache of their own (the workers share the controller's)."""
+os.environ.setdefault("VAD_COMPILE", "off")
+"""Compiled kernels and NLPs of the tests go to a cache of their own (the workers share the controller's),
+and nothing is compiled in the background: the tests of compiling ask for it."""
 
 
 @pytest.fixture(autouse=True, scope="session")

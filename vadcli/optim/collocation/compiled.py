@@ -25,6 +25,10 @@ lifting, CasADi version, compiler and flags, and the Python source that writes t
 beside each library stores the library's and the generated source's SHA-256, checked before loading.
 A loaded library is then checked against the symbolic NLP at a random point (values exactly, derivatives
 against central differences); a library that fails any check is deleted and the NLP built symbolically.
+
+The style NLP's two per-waypoint pooling blocks, where most of its function evaluation goes, are
+compiled on their own and by default (``kernels``: a few thousand lines, about 2 s); the libraries
+here are generated without them.
 """
 
 from __future__ import annotations

@@ -18,8 +18,9 @@ identical.
 looks for a library compiled from exactly that source (its name is a hash of the source, the compiler
 and the flags). Without one it uses the SX blocks and, by default, starts one detached, niced compile
 for later processes (one compile at a time, shared with ``compiled``); with ``VAD_COMPILE=now`` it
-compiles in the foreground and uses the result at once. ``VAD_NO_COMPILE=1``, or no C compiler, turns
-kernels off. The libraries live in the compiled-NLP cache folder (``compiled.cache_dir``) under the
+compiles in the foreground and uses the result at once; with ``VAD_COMPILE=off`` (set explicitly) it
+compiles nothing and only loads what is there. ``VAD_NO_COMPILE=1``, or no C compiler, turns kernels
+off. The libraries live in the compiled-NLP cache folder (``compiled.cache_dir``) under the
 same rules: the folder and every file in it belong to this user and are not group- or world-writable,
 and a manifest records each library's SHA-256, checked before it is loaded.
 """
@@ -34,7 +35,6 @@ import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import casadi as ca
@@ -50,17 +50,8 @@ FORMAT = 1
 PREFIX = "kernel-"
 
 
-@dataclass
-class Counts:
-    """What this process did with kernels (read by tests and the benchmark)."""
-
-    loaded: int = 0
-    compiled: int = 0
-    scheduled: int = 0
-    rejected: int = 0
-
-
-COUNTS = Counts()
+COUNTS = compiled.Counts()
+"""What this process did with kernels (read by tests and the benchmark)."""
 
 
 def _source(blocks: tuple[ca.Function, ca.Function]) -> str:
@@ -98,15 +89,16 @@ def kernels(blocks: Pair) -> Pair:
     """``blocks`` as compiled functions when a verified library of exactly their C is in the cache
     (compiled first with ``VAD_COMPILE=now``); otherwise ``blocks`` themselves, with a compile started
     for later processes unless kernels are off."""
+    load_only = os.environ.get("VAD_COMPILE") == "off"
     tool = compiled.compiler() if compiled.enabled() else None
-    folder = compiled.cache_dir() if tool is not None else None
+    folder = compiled.cache_dir(create=not load_only) if tool is not None else None
     if tool is None or folder is None:
         return blocks
     source = _source(blocks)
     key = _key(source, tool)
     found = _load(folder, key, blocks)
-    if found is not None:
-        return found
+    if found is not None or load_only:
+        return found or blocks
     if _schedule(folder, key, source, foreground=compiled.mode() == "now"):
         return _load(folder, key, blocks) or blocks
     return blocks
