@@ -21,6 +21,7 @@ import pytest
 
 from robots.cassie import Cassie, CassieParameters
 from vadcli.atomic import file_sha256
+from vadcli.model import casadi_net
 from vadcli.model.network import Architecture
 from vadcli.optim.collocation import CollocationOptions, IpoptSolver, NLPCache, Transcription, compiled
 
@@ -230,3 +231,38 @@ def test_style_stage_library_equals_the_symbolic_functions(
         arguments = _random_arguments(reference, rng)
         for ours, theirs in zip(functions[name].call(arguments), reference.call(arguments), strict=True):
             np.testing.assert_allclose(ours.full(), theirs.full(), rtol=1e-12, atol=1e-12)
+    # the library calls the pooling kernels, compiled at their flags and linked in; a style solve on it
+    # is the virtual machine's
+    folder = compiled.cache_dir()
+    assert folder is not None
+    assert json.loads(found.manifest(folder).read_text())["kernels"] is True
+    assert transcription.kernel_blocks is not None
+    import torch
+
+    from vadcli.model.style_net import StyleNet
+
+    torch.manual_seed(2)
+    weights = casadi_net.flatten_weights(architecture, StyleNet(architecture).weights())
+    task = robot.sample_task(np.random.default_rng(3))
+    walk = Transcription(robot, STEPS, None)
+    no_style = walk.parameters(robot.task_vector(task), 0.0, np.zeros(3), np.zeros(0), np.zeros(0))
+    base = IpoptSolver(walk, CollocationOptions(), "base").solve(
+        robot, task, walk.pack(robot.initial_guess(task)), no_style, None, np.zeros(0)
+    )
+    lifted, shift = transcription.lifted_start(robot.features(base.trajectory), weights)
+    parameters = transcription.parameters(
+        robot.task_vector(task), 1e5, np.array([0.9, 0.8, 0.7]), weights, shift
+    )
+    warm_start = transcription.pack(base.trajectory, lifted)
+    solved = [
+        IpoptSolver(
+            Transcription(robot, STEPS, architecture, compiled_kernels=False),
+            CollocationOptions(),
+            "style",
+            library,
+        ).solve(robot, task, warm_start, parameters, None, weights)
+        for library in (None, functions)
+    ]
+    assert [s.record.status for s in solved] == ["converged", "converged"]
+    assert solved[0].record.iterations == solved[1].record.iterations
+    np.testing.assert_array_equal(solved[1].trajectory.states, solved[0].trajectory.states)

@@ -27,8 +27,8 @@ A loaded library is then checked against the symbolic NLP at a random point (val
 against central differences); a library that fails any check is deleted and the NLP built symbolically.
 
 The style NLP's two per-waypoint pooling blocks, where most of its function evaluation goes, are
-compiled on their own and by default (``kernels``: a few thousand lines, about 2 s); the libraries
-here are generated without them.
+compiled on their own and by default (``kernels``: a few thousand lines, about 2 s, at ``-O1``); a
+style library here calls them, compiled from the same C at the kernels' flags and linked into it.
 """
 
 from __future__ import annotations
@@ -67,13 +67,14 @@ FUNCTIONS = ("nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g", "nlp_hess_l")
 FLAGS = ("-O0", "-fPIC", "-shared")
 """Compiler flags. -O0: the generated functions are one long straight line of arithmetic, which
 -O1 compiles 5-10x slower and evaluates no faster than CasADi's virtual machine (docs/cassie.md §4)."""
-FORMAT = 1
+FORMAT = 2
 STALE_LOCK_S = 1800.0
 _CASADI_VERSION = str(getattr(ca, "__version__", "unknown"))
 """A compile lock older than this is from a compile that died; it is ignored."""
 
 _SOURCES = (
     "vadcli/optim/collocation/compiled.py",
+    "vadcli/optim/collocation/kernels.py",
     "vadcli/optim/collocation/problem.py",
     "vadcli/optim/collocation/solver.py",
     "vadcli/optim/collocation/transcription.py",
@@ -419,7 +420,7 @@ def _rebuild(description: dict[str, Any]) -> tuple[Any, Transcription]:
     architecture = description["architecture"]
     network = None if architecture is None else Architecture.from_dict(architecture)
     steps, lifting = description["steps"], description["lifting"]
-    return robot, Transcription(robot, steps, network, lifting, compiled_kernels=False)
+    return robot, Transcription(robot, steps, network, lifting, compiled_kernels="now")
 
 
 def compile_entry(found: Entry, folder: Path) -> bool:
@@ -445,8 +446,21 @@ def compile_entry(found: Entry, folder: Path) -> bool:
         generator.generate(scratch + os.sep)
         built = Path(scratch) / f"{found.key}.so"
         compile_start = time.perf_counter()
+        objects = []
+        if transcription.kernel_blocks is not None:  # the pooling kernels, at their own flags, linked in
+            from vadcli.optim.collocation import kernels
+
+            kernel = Path(scratch) / "kernel.c"
+            kernel.write_text(kernels._source(transcription.kernel_blocks))
+            flags = [flag for flag in kernels.FLAGS if flag != "-shared"]
+            objects.append(str(kernel.with_suffix(".o")))
+            step = subprocess.run(
+                [tool[0], *flags, "-c", "-o", objects[-1], str(kernel)], capture_output=True, text=True
+            )
+            if step.returncode != 0:
+                return False
         result = subprocess.run(
-            [tool[0], *FLAGS, "-o", str(built), str(source), "-lm"], capture_output=True, text=True
+            [tool[0], *FLAGS, "-o", str(built), str(source), *objects, "-lm"], capture_output=True, text=True
         )
         compile_s = time.perf_counter() - compile_start
         if result.returncode != 0:
@@ -461,6 +475,7 @@ def compile_entry(found: Entry, folder: Path) -> bool:
             "casadi": _CASADI_VERSION,
             "compiler": tool[1],
             "flags": list(FLAGS),
+            "kernels": transcription.kernel_blocks is not None,
             "compile_s": compile_s,
             "total_s": time.perf_counter() - start,
         }

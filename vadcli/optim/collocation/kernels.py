@@ -85,11 +85,13 @@ def _paths(folder: Path, key: str) -> tuple[Path, Path, Path, Path]:
 Pair = tuple[ca.Function, ca.Function]
 
 
-def kernels(blocks: Pair) -> Pair:
+def kernels(blocks: Pair, foreground: bool | None = None) -> Pair:
     """``blocks`` as compiled functions when a verified library of exactly their C is in the cache
-    (compiled first with ``VAD_COMPILE=now``); otherwise ``blocks`` themselves, with a compile started
-    for later processes unless kernels are off."""
-    load_only = os.environ.get("VAD_COMPILE") == "off"
+    (compiled first with ``VAD_COMPILE=now`` or ``foreground``); otherwise ``blocks`` themselves, with
+    a compile started for later processes unless kernels are off."""
+    if foreground is None:
+        foreground = compiled.mode() == "now"
+    load_only = os.environ.get("VAD_COMPILE") == "off" and not foreground
     tool = compiled.compiler() if compiled.enabled() else None
     folder = compiled.cache_dir(create=not load_only) if tool is not None else None
     if tool is None or folder is None:
@@ -99,7 +101,7 @@ def kernels(blocks: Pair) -> Pair:
     found = _load(folder, key, blocks)
     if found is not None or load_only:
         return found or blocks
-    if _schedule(folder, key, source, foreground=compiled.mode() == "now"):
+    if _schedule(folder, key, source, foreground=foreground):
         return _load(folder, key, blocks) or blocks
     return blocks
 

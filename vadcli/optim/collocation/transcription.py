@@ -274,15 +274,17 @@ class Transcription:
         architecture: Architecture | None,
         lifting: Lifting = "pool",
         exact_hessian: bool = True,
-        compiled_kernels: bool = True,
+        compiled_kernels: bool | Literal["now"] = True,
     ) -> None:
         """``compiled_kernels``: evaluate the pooling blocks with compiled kernels when the cache has
-        them (``kernels``; the same numbers, bit for bit); off where the NLP's C is generated whole."""
+        them (``kernels``; the same numbers, bit for bit), "now": compile them first if it has not."""
         self.dimensions = size = Dimensions.of(robot)
         self.steps = steps
         self.architecture = architecture
         self.lifting: Lifting = lifting if architecture is not None else "none"
         self.compiled_kernels = compiled_kernels
+        self.kernel_blocks: tuple[ca.Function, ca.Function] | None = None
+        """The SX blocks whose compiled kernels ``derivatives`` uses (None: it uses the SX blocks)."""
         duration = ca.SX.sym("T")
         states = ca.SX.sym("X", size.states, steps)
         controls = ca.SX.sym("U", size.controls, steps)
@@ -379,7 +381,8 @@ class Transcription:
         if self.compiled_kernels:
             from vadcli.optim.collocation.kernels import kernels
 
-            blocks = kernels(blocks)
+            found = kernels(blocks, foreground=True if self.compiled_kernels == "now" else None)
+            self.kernel_blocks, blocks = (blocks if found is not blocks else None), found
         return _jacobian_and_hessian(pieces, pool(blocks=blocks), exact_hessian)
 
     @functools.cached_property
