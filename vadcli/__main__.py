@@ -1,3 +1,3 @@
-from vadcli.cli import main
+from vadcli.cli import run
 
-main()
+run()

@@ -783,3 +783,27 @@ def main(argv: Sequence[str] | None = None) -> None:
             raise SystemExit(getattr(error, "exit_code", 0)) from None
         if isinstance(code, int) and code != 0:
             raise SystemExit(code)
+
+
+def run() -> None:
+    """The ``vad`` command: ``main``, then a quick exit. Once a command has finished (every output
+    written, closed and renamed into place; the standard streams flushed) the process ends at once
+    instead of tearing down its modules, which took about 60 ms (CasADi, h5py, numpy). If flushing
+    fails (a closed pipe), or ``main`` ends in anything but success or ``SystemExit``, Python ends
+    the process as usual."""
+    try:
+        main()
+        code: object = 0
+    except SystemExit as stop:
+        code = stop.code
+    if code is None:
+        code = 0
+    if not isinstance(code, int):
+        sys.stderr.write(f"{code}\n")
+        code = 1
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except BaseException:
+        raise SystemExit(code) from None
+    os._exit(code)

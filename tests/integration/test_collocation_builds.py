@@ -214,6 +214,12 @@ def test_with_nlps_cheap_to_make_a_batch_is_split_by_task_and_is_still_the_one_p
     monkeypatch.setattr(plan_module, "build_costs", lambda *args: cheap)
     split = plan_collocation(robot, tasks, styles, options, processes=2)
     assert _outputs(split) == _outputs(here)
+    # three equal tasks on two cores end sooner in three processes sharing them (1.5 tasks' time, not 2)
+    assert plan_module._task_processes(robot, tasks, 2, 4, cheap) == 3
+    assert plan_module._task_processes(robot, tasks, 2, 2, cheap) == 2  # VAD_PROCESSES=2
+    assert plan_module._task_processes(robot, [*tasks, moved(0.1)], 2, 4, cheap) == 2  # 2 + 2: even
+    three = plan_collocation(robot, tasks, styles, options, processes=3)
+    assert _outputs(three) == _outputs(here)
 
 
 def test_build_costs_are_cheap_only_where_the_compiled_cache_holds_every_nlp(tmp_path, monkeypatch) -> None:

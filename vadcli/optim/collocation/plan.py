@@ -166,15 +166,35 @@ def _split(
         return 1, None
     limit = os.environ.get("VAD_PROCESSES", "")
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    most = 2 * cores
     if limit.strip().isdigit():
         cores = min(cores, int(limit))
+        most = min(most, int(limit))
     units = len({robot.intervals(task) for task in tasks})
     costs = None
     if styles is not None and options is not None and cores > 1:
         costs = build_costs(robot, tasks, styles, options)
         if _all_cheap(costs):
-            units = len({task.to_json() for task in tasks})
+            return _task_processes(robot, tasks, cores, most, costs), costs
     return max(1, min(cores, units)), costs
+
+
+def _task_processes(
+    robot: CollocationRobot, tasks: list[Task], cores: int, most: int, costs: dict[int, float]
+) -> int:
+    """How many processes a batch split by task should use: from one per core up to ``most`` (two per
+    core, or ``VAD_PROCESSES``; never more than its tasks), the fewest whose split is expected to end
+    first. Processes beyond the cores share them, so a split ends after its largest share or after all
+    the work over the cores, whichever is later: three equal tasks on two cores end after 1.5 tasks'
+    time in three processes, after two in two."""
+    units = len({task.to_json() for task in tasks})
+    best, best_end = 1, math.inf
+    for workers in range(max(1, min(cores, units)), min(most, units) + 1):
+        loads = _assign_by_task(robot, tasks, workers, costs)[1]
+        end = max(max(loads), sum(loads) / cores)
+        if end < best_end * (1 - 1e-9):
+            best, best_end = workers, end
+    return best
 
 
 def _plan_in_processes(
@@ -287,6 +307,13 @@ def _split_by_task(
     """Tasks to processes when NLPs are cheap to make (loaded from the compiled-NLP cache): the
     queries of one task stay together (they share its base solve), the costliest task first to the
     process where it adds least, counting a grid's NLPs once per process that needs them."""
+    return _assign_by_task(robot, tasks, workers, costs)[0]
+
+
+def _assign_by_task(
+    robot: CollocationRobot, tasks: list[Task], workers: int, costs: dict[int, float]
+) -> tuple[list[list[int]], list[float]]:
+    """``_split_by_task``'s groups and each one's expected work (grid size times solves and builds)."""
     by_task: dict[str, list[int]] = {}
     for index, task in enumerate(tasks):
         by_task.setdefault(task.to_json(), []).append(index)
@@ -306,7 +333,8 @@ def _split_by_task(
         loads[chosen] += added(chosen)
         grids[chosen].add(steps)
         groups[chosen].extend(indices)
-    return [sorted(group) for group in groups if group]
+    kept = [index for index, group in enumerate(groups) if group]
+    return [sorted(groups[index]) for index in kept], [loads[index] for index in kept]
 
 
 _FORKED_BATCH: tuple[CollocationRobot, list[Task], list[StyleTerm | None], CollocationOptions] | None = None
