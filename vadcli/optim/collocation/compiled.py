@@ -33,6 +33,7 @@ style library here calls them, compiled from the same C at the kernels' flags an
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import fcntl
 import functools
@@ -47,6 +48,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -376,13 +378,8 @@ def schedule(found: Entry) -> None:
     if folder is None or found.library(folder).exists():
         return
     lock = found.lock(folder)
-    try:
-        if lock.exists() and time.time() - lock.stat().st_mtime > STALE_LOCK_S:
-            lock.unlink()
-        descriptor = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o600)
-    except OSError:
+    if not take_lock(lock):
         return  # another process compiles it
-    os.close(descriptor)
     job = json.dumps({"description": found.description, "key": found.key})
     if chosen == "now":
         try:
@@ -390,18 +387,47 @@ def schedule(found: Entry) -> None:
         finally:
             _remove(lock)
         return
+    if start_detached("vadcli.optim.collocation.compiled", job):
+        COUNTS.scheduled += 1
+    else:
+        _remove(lock)
+
+
+def take_lock(lock: Path) -> bool:
+    """Create ``lock`` (a compile's claim on its entry) unless another process holds it; a lock older
+    than ``STALE_LOCK_S`` is from a compile that died and is taken over."""
+    try:
+        if lock.exists() and time.time() - lock.stat().st_mtime > STALE_LOCK_S:
+            lock.unlink()
+        descriptor = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o600)
+    except OSError:
+        return False
+    os.close(descriptor)
+    return True
+
+
+def start_detached(module: str, *arguments: str) -> bool:
+    """Start ``python -m module arguments`` in a session of its own, silent, from the repository."""
     try:
         subprocess.Popen(
-            [sys.executable, "-m", "vadcli.optim.collocation.compiled", job],
+            [sys.executable, "-m", module, *arguments],
             stdin=subprocess.DEVNULL,
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
             start_new_session=True,
             cwd=str(Path(__file__).resolve().parents[3]),
         )
-        COUNTS.scheduled += 1
     except OSError:
-        _remove(lock)
+        return False
+    return True
+
+
+@contextlib.contextmanager
+def one_compile_at_a_time(folder: Path) -> Iterator[None]:
+    """Hold the cache folder's compile lock (however many background compiles were started)."""
+    with (folder / "compile.lock").open("a") as serial:
+        fcntl.flock(serial, fcntl.LOCK_EX)
+        yield
 
 
 def _rebuild(description: dict[str, Any]) -> tuple[Any, Transcription]:
@@ -498,8 +524,7 @@ def main(argv: list[str]) -> int:
         return 1
     try:
         os.nice(10)
-        with (folder / "compile.lock").open("a") as serial:
-            fcntl.flock(serial, fcntl.LOCK_EX)  # one compile at a time, however many were started
+        with one_compile_at_a_time(folder):
             return 0 if compile_entry(found, folder) else 1
     finally:
         _remove(found.lock(folder))

@@ -27,7 +27,6 @@ and a manifest records each library's SHA-256, checked before it is loaded.
 
 from __future__ import annotations
 
-import fcntl
 import hashlib
 import json
 import os
@@ -158,13 +157,8 @@ def _schedule(folder: Path, key: str, source: str, foreground: bool) -> bool:
     """Start (or, ``foreground``, run) the compile of ``source`` unless another process compiles it;
     True when a foreground compile installed the library."""
     _, _, source_path, lock = _paths(folder, key)
-    try:
-        if lock.exists() and time.time() - lock.stat().st_mtime > compiled.STALE_LOCK_S:
-            lock.unlink()
-        descriptor = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o600)
-    except OSError:
+    if not compiled.take_lock(lock):
         return False  # another process compiles it
-    os.close(descriptor)
     try:
         with tempfile.NamedTemporaryFile("w", dir=folder, prefix="source-", suffix=".c", delete=False) as out:
             out.write(source)
@@ -178,17 +172,9 @@ def _schedule(folder: Path, key: str, source: str, foreground: bool) -> bool:
             return compile_kernel(folder, key)
         finally:
             compiled._remove(lock)
-    try:
-        subprocess.Popen(
-            [sys.executable, "-m", "vadcli.optim.collocation.kernels", str(folder), key],
-            stdin=subprocess.DEVNULL,
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-            start_new_session=True,
-            cwd=str(Path(__file__).resolve().parents[3]),
-        )
+    if compiled.start_detached("vadcli.optim.collocation.kernels", str(folder), key):
         COUNTS.scheduled += 1
-    except OSError:
+    else:
         compiled._remove(lock, source_path)
     return False
 
@@ -240,8 +226,7 @@ def main(argv: list[str]) -> int:
         os.nice(10)
         if compiled.cache_dir() != folder:
             return 1
-        with (folder / "compile.lock").open("a") as serial:
-            fcntl.flock(serial, fcntl.LOCK_EX)  # one compile at a time, however many were started
+        with compiled.one_compile_at_a_time(folder):
             return 0 if compile_kernel(folder, key) else 1
     finally:
         compiled._remove(_paths(folder, key)[3])
