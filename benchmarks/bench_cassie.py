@@ -21,8 +21,11 @@ processes: without compiled NLPs (``VAD_NO_COMPILE=1``), and with the compiled-N
 a copy of the code before a change, interleaved run by run under ``PYTHONPATH=DIR``. ``--compiled``
 runs the batches on compiled NLPs from ``$VAD_CACHE_DIR`` (compiled first if missing, not timed).
 
+The batches run twice, without the compiled pooling kernels (``VAD_NO_COMPILE=1``) and with them
+(compiled first if missing, not timed); ``--kernels off|on`` runs one of the two.
+
 ``python -m benchmarks.bench_cassie [--repeats N] [--tasks 20] [--phases 15] [--model trained]
-[--compiled] [--no-serialisation] [--cold N [--baseline DIR]]``
+[--compiled] [--kernels both|off|on] [--no-serialisation] [--cold N [--baseline DIR]]``
 """
 
 from __future__ import annotations
