@@ -42,6 +42,11 @@ network and uniform-random targets): the release builds its ``Interface`` as its
 targets from its first-round curriculum and plans each (VacuumBot: Adam on the torch rollout, base then
 style; Cassie: CasADi/IPOPT base and style solves, whole-body motion, ``motion.csv``); vad runs
 ``vad query [--robot cassie] --batch N -q -o OUT``.
+
+vad compiles its Cassie NLPs in the background the first time it meets them (``docs/cassie.md`` §4):
+fill the cache before timing (one untimed ``VAD_COMPILE=now vad query --robot cassie --batch 3``, with
+the same ``VAD_CACHE_DIR``), or set ``VAD_COMPILE=off`` to time symbolic builds, so that no compile
+runs beside a timed process.
 """
 
 from __future__ import annotations

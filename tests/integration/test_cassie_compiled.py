@@ -206,8 +206,13 @@ def test_without_compiling_the_nlp_is_built_symbolically_and_nothing_is_written(
     assert not (tmp_path / "casadi").exists()
 
 
-def test_compiling_is_off_by_default(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_compiling_is_in_the_background_by_default(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.delenv("VAD_COMPILE")
+    assert compiled.mode() == "background"
+    monkeypatch.setenv("VAD_COMPILE", "off")
+    assert compiled.mode() == "off"
+    monkeypatch.setenv("VAD_NO_COMPILE", "1")
+    monkeypatch.setenv("VAD_COMPILE", "now")
     assert compiled.mode() == "off"
 
 

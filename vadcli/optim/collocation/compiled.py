@@ -7,15 +7,15 @@ and loaded with ``casadi.external``. The task, alpha, target and network weights
 serves every task and every model. A process that finds the library skips the symbolic build of the
 derivatives (0.3-0.7 s per NLP) and builds IPOPT on the loaded functions in milliseconds.
 
-**Opt in: ``VAD_COMPILE=background`` or ``VAD_COMPILE=now``.** The generated C of one Cassie NLP is
-160,000 (base, 102 intervals) to 500,000 (style) lines of straight-line arithmetic; ``cc -O0`` needs
-about 15 s (base) and 60 s (style) of CPU for it, per grid size, and -O1 several times that
-(``docs/cassie.md`` §4). That pays back only after a hundred or so cold processes per grid, so it is off
-unless asked for. With ``background``, a process that misses the cache builds symbolically as before
-and starts one detached, niced compile of that NLP (``python -m vadcli.optim.collocation.compiled
-JOB``; compiles run one at a time) for later processes; ``now`` compiles in the foreground.
-``VAD_NO_COMPILE=1``, or no C compiler, turns all of this off whatever ``VAD_COMPILE`` says; a
-library already in the cache is loaded in every mode but ``VAD_NO_COMPILE``.
+**In the background by default.** The generated C of one Cassie NLP is 145,000-155,000 (base, 90-96
+intervals) to 360,000-380,000 (style, with the pooling kernels linked in) lines of straight-line
+arithmetic; ``cc -O0`` needs about 15 s (base) and 33 s (style) of CPU for it, per grid size
+(``docs/cassie.md`` §4). A process that misses the cache builds symbolically as before and starts one
+detached, niced compile of that NLP (``python -m vadcli.optim.collocation.compiled JOB``; compiles run
+one at a time) for later processes, which then load it instead of building: a cold Cassie batch of
+three takes 1.7 s instead of 2.3 s. ``VAD_COMPILE=now`` compiles in the foreground; ``VAD_COMPILE=off``
+compiles nothing (a library already in the cache is still loaded); ``VAD_NO_COMPILE=1``, or no C
+compiler, turns all of this off, loading included.
 
 **Never trusted blindly.** The cache directory (``$VAD_CACHE_DIR``, else ``$XDG_CACHE_HOME/vad``, else
 ``~/.cache/vad``; libraries under ``casadi/``) and every file in it must belong to this user and not be
@@ -112,10 +112,10 @@ MODES = ("off", "background", "now")
 
 
 def mode() -> str:
-    """``VAD_COMPILE`` (off, background or now; off by default and with ``VAD_NO_COMPILE=1``)."""
+    """``VAD_COMPILE`` (off, background or now; background by default, off with ``VAD_NO_COMPILE=1``)."""
     if not enabled():
         return "off"
-    chosen = os.environ.get("VAD_COMPILE", "off")
+    chosen = os.environ.get("VAD_COMPILE", "background")
     if chosen not in MODES:
         _warn(f"VAD_COMPILE must be one of {', '.join(MODES)}, got {chosen!r}; not compiling")
         return "off"
@@ -132,7 +132,7 @@ def active() -> bool:
     exists to load from (checked before anything slower, such as asking the compiler its version)."""
     if os.environ.get("VAD_NO_COMPILE", "") not in ("", "0"):
         return False
-    if os.environ.get("VAD_COMPILE", "off") == "off" and cache_dir(create=False) is None:
+    if os.environ.get("VAD_COMPILE", "background") == "off" and cache_dir(create=False) is None:
         return False
     return enabled()
 

@@ -18,8 +18,8 @@ identical.
 looks for a library compiled from exactly that source (its name is a hash of the source, the compiler
 and the flags). Without one it uses the SX blocks and, by default, starts one detached, niced compile
 for later processes (one compile at a time, shared with ``compiled``); with ``VAD_COMPILE=now`` it
-compiles in the foreground and uses the result at once; with ``VAD_COMPILE=off`` (set explicitly) it
-compiles nothing and only loads what is there. ``VAD_NO_COMPILE=1``, or no C compiler, turns kernels
+compiles in the foreground and uses the result at once; with ``VAD_COMPILE=off`` it compiles nothing
+and only loads what is there. ``VAD_NO_COMPILE=1``, or no C compiler, turns kernels
 off. The libraries live in the compiled-NLP cache folder (``compiled.cache_dir``) under the
 same rules: the folder and every file in it belong to this user and are not group- or world-writable,
 and a manifest records each library's SHA-256, checked before it is loaded.
@@ -90,7 +90,7 @@ def kernels(blocks: Pair, foreground: bool | None = None) -> Pair:
     a compile started for later processes unless kernels are off."""
     if foreground is None:
         foreground = compiled.mode() == "now"
-    load_only = os.environ.get("VAD_COMPILE") == "off" and not foreground
+    load_only = compiled.mode() == "off" and not foreground
     tool = compiled.compiler() if compiled.enabled() else None
     folder = compiled.cache_dir(create=not load_only) if tool is not None else None
     if tool is None or folder is None:

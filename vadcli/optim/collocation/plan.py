@@ -45,8 +45,8 @@ class NLPCache:
 
     With ``compiled`` (the process-wide ``DEFAULT_CACHE``; off unless asked for, so tests and scripts
     that make their own cache never touch it), an NLP with the exact Hessian is taken from the
-    compiled-NLP cache when a checked library exists (``loaded``), else built symbolically and, if
-    ``VAD_COMPILE`` asks for it, compiled for later processes (``vadcli.optim.collocation.compiled``;
+    compiled-NLP cache when a checked library exists (``loaded``), else built symbolically and, unless
+    ``VAD_COMPILE=off``, compiled for later processes (``vadcli.optim.collocation.compiled``;
     ``VAD_NO_COMPILE=1`` turns all of it off).
     """
 
