@@ -89,6 +89,15 @@ def test_a_tampered_or_unsafe_kernel_is_refused(cache: Path, capsys) -> None:
     assert kernels.COUNTS.rejected == rejected + 1
     assert "rejected (its SHA-256 does not match the manifest)" in capsys.readouterr().err
     library = _library(cache)
+    manifest = library.with_suffix(".json")
+    kept = manifest.read_text()
+    manifest.write_text("[]")  # valid JSON, but not a manifest: refused, never a crash
+    assert kernels._load(cache, library.stem.removeprefix(kernels.PREFIX), _blocks()) is None
+    assert kernels.COUNTS.rejected == rejected + 2 and not library.exists()
+    assert "rejected (its manifest is not a JSON object)" in capsys.readouterr().err
+    blocks_in_use()  # compiled again
+    library = _library(cache)
+    assert library.with_suffix(".json").read_text() != "[]" and kept
     library.chmod(0o666)
     loaded = kernels.COUNTS.loaded
     kernels._load(cache, library.stem.removeprefix(kernels.PREFIX), _blocks())

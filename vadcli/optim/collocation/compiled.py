@@ -269,6 +269,8 @@ def load(found: Entry, transcription: Transcription) -> dict[str, ca.Function] |
         return None
     try:
         record = json.loads(manifest.read_text())
+        if not isinstance(record, dict):
+            raise ValueError("its manifest is not a JSON object")
         if record.get("key") != found.key or record.get("library_sha256") != file_sha256(library):
             raise ValueError("its SHA-256 does not match the manifest")
         functions = {name: ca.external(name, str(library)) for name in FUNCTIONS}

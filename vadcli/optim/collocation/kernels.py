@@ -117,6 +117,8 @@ def _load(folder: Path, key: str, blocks: Pair) -> Pair | None:
         return None
     try:
         record = json.loads(manifest.read_text())
+        if not isinstance(record, dict):
+            raise ValueError("its manifest is not a JSON object")
         if record.get("key") != key or record.get("library_sha256") != file_sha256(library):
             raise ValueError("its SHA-256 does not match the manifest")
         loaded = (ca.external(blocks[0].name(), str(library)), ca.external(blocks[1].name(), str(library)))
@@ -124,9 +126,8 @@ def _load(folder: Path, key: str, blocks: Pair) -> Pair | None:
             if not identical(block, kernel, np.random.default_rng()):
                 raise ValueError(f"{block.name()} differs from its SX function")
     except (OSError, RuntimeError, ValueError, KeyError, TypeError) as error:
-        compiled._warn(
-            f"compiled kernel {library.name} rejected ({str(error).splitlines()[0]}); using CasADi's"
-        )
+        reason = str(error).splitlines()[0]
+        compiled._warn(f"compiled kernel {library.name} rejected ({reason}); using CasADi's functions")
         COUNTS.rejected += 1
         compiled._remove(library, manifest)
         return None
