@@ -88,9 +88,10 @@ def kernels(blocks: Pair, foreground: bool | None = None) -> Pair:
     """``blocks`` as compiled functions when a verified library of exactly their C is in the cache
     (compiled first with ``VAD_COMPILE=now`` or ``foreground``); otherwise ``blocks`` themselves, with
     a compile started for later processes unless kernels are off."""
+    chosen = compiled.mode()
     if foreground is None:
-        foreground = compiled.mode() == "now"
-    load_only = compiled.mode() == "off" and not foreground
+        foreground = chosen == "now"
+    load_only = chosen == "off" and not foreground
     tool = compiled.compiler() if compiled.enabled() else None
     folder = compiled.cache_dir(create=not load_only) if tool is not None else None
     if tool is None or folder is None:

@@ -132,18 +132,16 @@ def _pool_derivatives(
     steps: int,
     n_states: int,
     n_weights: int,
-    size: int,
 ) -> tuple[ca.Function, ca.Function]:
-    """The ``blocks`` of ``_Pool`` for the pooling equalities
-    ``m - mean_n h_n`` and ``q - sum_n exp(h_n - c)`` (decision vector of size ``size``; m and q are
-    its last 2 H1).
+    """The ``blocks`` of ``_Pool`` for the pooling equalities ``m - mean_n h_n`` and
+    ``q - sum_n exp(h_n - c)`` on ``steps`` waypoints (m and q are the decision vector's last 2 H1).
 
     Each waypoint's h depends only on its own state and T, so the Jacobian is a row of
     2 H1 x (S + 1) blocks and the Hessian a sum of (S + 1) x (S + 1) blocks: derived once on a
     one-waypoint function, evaluated for every waypoint by ``map`` and assembled (``assemble_jacobian``,
-    ``assemble_hessian``). (CasADi's own
-    colouring of these dense rows takes ~10x longer to build; inlining the K blocks into one
-    expression made the NLP's largest functions, slow to build and to load.)
+    ``assemble_hessian``). (CasADi's own colouring of these dense rows takes ~10x longer to build;
+    inlining the K blocks into one expression made the NLP's largest functions, slow to build and to
+    load.)
     """
     width = architecture.waypoint_hidden
     state = ca.SX.sym("x", n_states)
@@ -351,7 +349,7 @@ class Transcription:
                     weights=slice(n_task, n_task + n_weights),
                     shift=slice(n_task + n_weights, n_task + n_weights + width),
                 ),
-                (robot, architecture, steps, size.states, n_weights, self.n_decision),
+                (robot, architecture, steps, size.states, n_weights),
                 exact_hessian,
             )
         self.nlp = {"x": decision, "p": parameters, "f": objective, "g": g}
