@@ -140,6 +140,19 @@ class HasUnits(Protocol):
 
 
 @runtime_checkable
+class Symmetric(Protocol):
+    """A robot whose world has symmetries under which a person is assumed to read a motion the same way.
+
+    ``feature_symmetries`` maps a name to a function of a trajectory's features (T, F) -> a list of
+    (T', F) arrays, the features of the transformed motions, as many for every trajectory (for
+    VacuumBot, ``mirror``: the same motion seen from the other side of the room). Training with
+    ``augment`` adds each labelled trajectory's transforms with its label (``vadcli.commands.train``).
+    A robot without symmetries simply does not have the attribute."""
+
+    feature_symmetries: dict[str, Any]
+
+
+@runtime_checkable
 class Interpolating(Protocol):
     """A robot that says how its motion runs between waypoints: each position row moves with a constant
     acceleration within an interval (its velocity row changes linearly); other rows hold their value."""

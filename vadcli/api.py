@@ -280,6 +280,7 @@ def train(
     prior: SessionLike | Sequence[SessionLike] | None = None,
     adapt: str = "finetune",
     prior_weight: float = 0.1,
+    augment: Sequence[str] = (),
     seed: int = 0,
     quiet: bool = False,
     report: Reporter | None = None,
@@ -290,7 +291,8 @@ def train(
     when the loss fell by less than 0.01 % over 100 iterations). emotions: SEP's evaluation emotions.
     ensemble: K networks (ours). prior: a session holding a population model, or label sessions to
     train one on, adapted to these labels as ``adapt`` (``finetune``, pulled towards the prior with
-    ``prior_weight``, or ``head``) says.
+    ``prior_weight``, or ``head``) says. augment: symmetries of the robot's world (``"mirror"``) whose
+    transform of every labelled trajectory is trained on too, with its label.
     """
     from vadcli.commands import train as command
     from vadcli.seeding import check_seed
@@ -307,6 +309,7 @@ def train(
         ensemble=ensemble,
         adapt=adapt,
         prior_weight=prior_weight,
+        augment=tuple(augment),
     )
     reporter = _reporter(quiet, report)
     priors = [_open(source) for source in _many(prior, "prior")] if prior is not None else []

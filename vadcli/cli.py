@@ -356,6 +356,13 @@ def train(
     prior_weight: Annotated[
         float, typer.Option(help="With --prior and --adapt finetune: weight of the pull to the prior.")
     ] = 0.1,
+    augment: Annotated[
+        list[str] | None,
+        typer.Option(
+            help="A symmetry of the robot's world (mirror): train on each labelled motion's transform "
+            "too, with its label (repeatable; assumes people read the transformed motion alike)."
+        ),
+    ] = None,
     sequential: Annotated[
         bool, typer.Option(help="Train SEP networks / ensemble members one at a time, not batched.")
     ] = False,
@@ -380,6 +387,7 @@ def train(
         batched=not sequential,
         adapt=adapt,
         prior_weight=prior_weight,
+        augment=tuple(augment or ()),
     )
     report = reporter(quiet)
     loaded = load(label_files)
@@ -402,7 +410,10 @@ def train(
             f"loss {n.get('data_loss', float('nan')):.4f}"
             for name, n in nets.items()  # type: ignore[union-attr]
         )
-        report.info(f"trained {method} on {training['labels']} labels → {output} ({parts})")
+        grown = ""
+        if training.get("augment"):
+            grown = f" and their {', '.join(training['augment'])} copies ({training['examples']} motions)"  # type: ignore[arg-type]
+        report.info(f"trained {method} on {training['labels']} labels{grown} → {output} ({parts})")
 
 
 # -------------------------------------------------------------------------------------- generate

@@ -206,6 +206,10 @@ def experiment(
     l1: Annotated[
         float, typer.Option(help="L1 weight regularisation of every training (vad train --l1).")
     ] = 2e-4,
+    augment: Annotated[
+        list[str] | None,
+        typer.Option(help="A symmetry of the robot's world to train with (vad train --augment; repeatable)."),
+    ] = None,
     robot: Annotated[str, typer.Option(help="Robot name (vacuumbot, cassie).")] = "vacuumbot",
     teacher: Annotated[
         str,
@@ -301,6 +305,7 @@ def experiment(
             plan=plan_settings(alpha, base_iterations, style_iterations, plan_with),
             train_iterations=train_iterations,
             train_l1=l1,
+            augment=tuple(augment or ()),
             teacher=teacher,
             strategy=strategy,
             ensemble=ensemble,

@@ -277,6 +277,17 @@ def feature_rows(state: Any, dt: Any, ops: Ops) -> list[Any]:
     ]
 
 
+MIRRORED_FEATURES = (2, 4, 7, 8, 10)
+"""Feature columns a mirror in the x-z plane negates: dy, roll, sin(yaw), droll, dyaw."""
+
+
+def mirror_features(features: FloatArray) -> list[FloatArray]:
+    """Features (T, 12) of the motion mirrored in the x-z plane."""
+    out = np.array(features, dtype=np.float64, copy=True)
+    out[:, MIRRORED_FEATURES] = -out[:, MIRRORED_FEATURES]
+    return [out]
+
+
 def phase_count(intervals: int) -> int:
     """Number of stance phases (the last may be shorter than 6 intervals)."""
     return -(-intervals // STEPS_PER_PHASE)
@@ -321,6 +332,13 @@ class Cassie:
     control_units = ("m/s^2", "m/s^2", "m/s^2", "rad/s^2", "rad/s^2", "rad/s^2")
     position_rows = POSITION_ROWS
     velocity_rows = VELOCITY_ROWS
+
+    @property
+    def feature_symmetries(self) -> dict[str, Any]:
+        """``mirror``: the motion reflected in the x-z plane (y, roll and yaw negated). Start, workspace
+        and task sampler are symmetric under it, so it is a feasible motion of the mirrored task; the
+        simulated human's V, A and D (pitch, |speeds|, height) are unchanged by it."""
+        return {"mirror": mirror_features}
 
     def __init__(self, parameters: CassieParameters | None = None) -> None:
         self.parameters = parameters or CassieParameters()

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -90,6 +90,16 @@ class VacuumBot:
     1000 px/s^2)."""
     position_rows = (0, 1, 2)
     velocity_rows = (3, 4, 5)
+
+    @property
+    def feature_symmetries(self) -> dict[str, Any]:
+        """Transforms of a motion's features that show the same motion elsewhere, each a function
+        (T, 8) -> list of (T, 8). ``mirror``: seen from the other side (x -> 1280 - x, theta -> pi -
+        theta, the dust mirrored too); the world, its bounds and the task distribution are mirror
+        symmetric, so it is a feasible motion of the mirrored task. ``shift``: the same motion moved
+        sideways as far left and as far right as the room and the dust's range allow (two copies).
+        The simulated human's V, A and D (height, |speed|, |theta - pi/2|) are unchanged by both."""
+        return {"mirror": mirror_features, "shift": shifted_features}
 
     def __init__(self, parameters: VacuumBotParameters | None = None) -> None:
         self.parameters = parameters or VacuumBotParameters()
@@ -280,6 +290,44 @@ class VacuumBot:
     # ------------------------------------------------------------------------ simulated human
     def perceive(self, trajectory: Trajectory) -> VAD:
         return VAD.from_array(perceive_states(trajectory.states[1:]))
+
+
+MIRRORED_FEATURES = (0, 1, 3, 4, 6)
+"""Feature columns a mirror maps to 1 - v (x, theta, dx, dtheta, dust_x: their scaling is symmetric)."""
+
+
+def mirror_features(features: FloatArray) -> list[FloatArray]:
+    """Features (T, 8) of the mirrored motion: min-max scaled over symmetric bounds, so 1 - v."""
+    out = np.array(features, dtype=np.float64, copy=True)
+    out[:, MIRRORED_FEATURES] = 1.0 - out[:, MIRRORED_FEATURES]
+    return [out]
+
+
+DUST_RANGE = (128.0, 1151.0)
+"""Where the task sampler puts the dust (px)."""
+
+
+SHIFT_REACH = 0.9
+"""How far ``shifted_features`` moves a motion: this fraction of the room it has on each side (so the
+copies keep clear of the walls, where the cart would stop)."""
+
+
+def shifted_features(features: FloatArray) -> list[FloatArray]:
+    """Features (T, 8) of the motion moved sideways to the left and to the right (two copies), each by
+    ``SHIFT_REACH`` of the most (px) that keeps the cart inside its x bounds and the dust inside the
+    sampler's range."""
+    span = STATE_HIGH[0] - STATE_LOW[0]
+    x = features[:, 0] * span + STATE_LOW[0]
+    dust = float(features[0, 6]) * WORLD_WIDTH
+    left = max(STATE_LOW[0] - float(x.min()), DUST_RANGE[0] - dust, -span)
+    right = min(STATE_HIGH[0] - float(x.max()), DUST_RANGE[1] - dust, span)
+    out = []
+    for shift in (SHIFT_REACH * min(left, 0.0), SHIFT_REACH * max(right, 0.0)):
+        moved = np.array(features, dtype=np.float64, copy=True)
+        moved[:, 0] += shift / span
+        moved[:, 6] += shift / WORLD_WIDTH
+        out.append(moved)
+    return out
 
 
 def tip_position(x: float, theta: float, y: float) -> tuple[float, float]:

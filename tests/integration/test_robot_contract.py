@@ -141,6 +141,27 @@ def test_features_and_states_have_the_widths_the_spec_names(planned: Planned) ->
     assert np.all(np.isfinite(features))
 
 
+def test_the_feature_symmetries_keep_the_features_shape(planned: Planned) -> None:
+    """A robot with ``feature_symmetries`` (optional) maps features to the same number of copies for
+    every motion, each finite, as wide as the features, and leaves its input alone."""
+    symmetries = getattr(planned.robot, "feature_symmetries", None)
+    if symmetries is None:
+        pytest.skip(f"{planned.robot.spec.name} declares no symmetries")
+    motions = [planned.trajectory, _unoptimised(planned.entry, planned.robot, planned.task)]
+    for name, transform in symmetries.items():
+        counts = set()
+        for motion in motions:
+            features = planned.robot.features(motion)
+            before = features.copy()
+            copies = transform(features)
+            np.testing.assert_array_equal(features, before)
+            counts.add(len(copies))
+            for copy in copies:
+                assert copy.ndim == 2 and copy.shape[1] == features.shape[1] and len(copy) > 0, name
+                assert np.all(np.isfinite(copy)), name
+        assert len(counts) == 1 and counts.pop() > 0, name
+
+
 # ---------------------------------------------------------------------------------------- tasks
 def test_the_task_sampler_is_deterministic(name: str) -> None:
     robot = load_robot(name)

@@ -120,6 +120,9 @@ class RunSettings:
     train_tolerance: float = 1e-4
     """``TrainOptions.tolerance``: training stops when the loss fell by less than this fraction over
     ``TrainOptions.check_every`` iterations."""
+    augment: tuple[str, ...] = ()
+    """``TrainOptions.augment`` of every training: the robot's symmetries whose transforms of each
+    labelled trajectory join the training set."""
     pool: int = 1
     """With an ensemble: plan ``pool`` x the round's queries and keep those the members disagree on most
     (``vadcli.commands.query.select_uncertain``)."""
@@ -404,7 +407,12 @@ def population_prior(spec: RunSpec, report: Reporter = NULL_REPORTER) -> tuple[M
     trained = train.run(
         pooled,
         train.TrainOptions(
-            method="ours", seed=seed, iterations=s.train_iterations, ensemble=s.ensemble, l1=s.train_l1
+            method="ours",
+            seed=seed,
+            iterations=s.train_iterations,
+            ensemble=s.ensemble,
+            l1=s.train_l1,
+            augment=s.augment,
         ),
     )
     assert trained.model is not None
@@ -542,6 +550,7 @@ def run_one(spec: RunSpec, report: Reporter = NULL_REPORTER) -> RunResult:
                     prior_weight=s.prior_weight,
                     l1=s.train_l1,
                     tolerance=s.train_tolerance,
+                    augment=s.augment,
                 ),
                 prior=prior,
             )

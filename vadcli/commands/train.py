@@ -82,6 +82,9 @@ class TrainOptions:
     prior_weight: float = 0.1
     """With a prior and ``adapt="finetune"``: weight of sum (theta - theta_prior)^2. 0.1 and finetune
     gave the lowest held-out error of the settings tried with 10 personal labels (docs/results.md)."""
+    augment: tuple[str, ...] = ()
+    """Symmetries of the robot's world (``robots.base.Symmetric``) whose transforms of every labelled
+    trajectory are added to the training set with its label; () trains on the labels alone."""
     backend: str = native_train.DEFAULT_BACKEND
     """``"compiled"`` (the C trainer, the default where it was built) or ``"torch"`` (the reference)."""
 
@@ -102,6 +105,8 @@ class TrainOptions:
             raise InvalidOptionError(f"--adapt must be one of {', '.join(ADAPT_MODES)}, got {self.adapt!r}")
         if not (self.prior_weight >= 0 and math.isfinite(self.prior_weight)):
             raise InvalidOptionError(f"--prior-weight must be non-negative, got {self.prior_weight}")
+        if len(set(self.augment)) != len(self.augment):
+            raise InvalidOptionError(f"--augment names a symmetry twice: {', '.join(self.augment)}")
         if self.backend not in native_train.BACKENDS:
             choices = ", ".join(native_train.BACKENDS)
             raise InvalidOptionError(f"the training back end must be one of {choices}, got {self.backend!r}")
@@ -202,6 +207,7 @@ def run(
     if prior is not None:
         check_prior(prior, options, merged.robot, architecture)
     jobs: list[Job] = []
+    count = len(pairs)
     if options.method == "ours":
         everything = list(range(len(pairs)))
         jobs.append((member_name(0), everything, labels))
@@ -225,12 +231,20 @@ def run(
                 report.warn(f"{options.method}: no query was made for {name}; its network stays untrained")
             costs = ((labels[chosen] - e) ** 2).mean(-1) if chosen else np.zeros(0)
             jobs.append((name, chosen, costs))
+    if options.augment:
+        features, jobs = augmented(robot, features, jobs, options.augment, count)
+        summary["augment"] = list(options.augment)
+        summary["examples"] = len(features)
     initial = initial_weights(architecture, jobs, options, prior)
     single = options.method == "ours" and options.ensemble == 1 and prior is None
     if prior is None and (single or not options.batched):  # adapting a prior needs fit_stacked's pull
         networks, per_network = _train_one_by_one(architecture, jobs, initial, features, options, report)
     else:
         networks, per_network = _train_batched(architecture, jobs, initial, features, options, report, prior)
+    if options.augment:  # each network's labels, not its copies of them
+        copies = len(features) // count
+        for record in per_network.values():
+            record["labels"] = int(record["labels"]) // copies
     uids = sorted({item.uid for item, _ in pairs})
     summary.update(
         {
@@ -258,6 +272,45 @@ def run(
     )
     session = Session(robot=merged.robot, robot_spec=merged.robot_spec)
     return session.with_model(model).with_history("train", options=asdict(options), seed=options.seed)
+
+
+def _labels_text(features: Sequence[np.ndarray], options: TrainOptions) -> str:
+    """What a training fits, for its progress bar: "20 labels", or "120 motions: the labelled ones and
+    their mirror, shift copies"."""
+    if not options.augment:
+        return f"{len(features)} labels"
+    return f"{len(features)} motions: the labelled ones and their {', '.join(options.augment)} copies"
+
+
+def augmented(
+    robot: object, features: list[np.ndarray], jobs: list[Job], names: Sequence[str], count: int
+) -> tuple[list[np.ndarray], list[Job]]:
+    """The training set grown by the robot's symmetries ``names``, applied in turn to every copy made so
+    far (so ``mirror`` then ``shift`` also shifts the mirrored motions). Copy j of trajectory i is at
+    index j * count + i; every job's chosen trajectories and targets are repeated for each copy."""
+    from robots.base import Symmetric
+
+    available = robot.feature_symmetries if isinstance(robot, Symmetric) else {}
+    unknown = [name for name in names if name not in available]
+    if unknown:
+        offered = ", ".join(sorted(available)) or "none"
+        raise InvalidOptionError(
+            f"--augment: {unknown[0]!r} is not a symmetry of this robot (it has: {offered})"
+        )
+    copies = [list(features[:count])]
+    for name in names:
+        transform = available[name]
+        grown: list[list[np.ndarray]] = []
+        for copy in copies:
+            made = [transform(f) for f in copy]  # each a list of the same number of transforms
+            grown.extend([m[k] for m in made] for k in range(len(made[0])))
+        copies.extend(grown)
+    out = [f for copy in copies for f in copy]
+    repeated: list[Job] = []
+    for name, chosen, targets in jobs:
+        indices = [j * count + i for j in range(len(copies)) for i in chosen]
+        repeated.append((name, indices, np.concatenate([targets] * len(copies)) if len(chosen) else targets))
+    return out, repeated
 
 
 def population_prior(
@@ -331,7 +384,8 @@ def _train_one_by_one(
     cap = options.iterations
     total_iterations = cap * len(jobs)
     done = 0
-    description = f"training ({options.method}, {len(features)} labels; at most {cap} iterations per network)"
+    fitted = _labels_text(features, options)
+    description = f"training ({options.method}, {fitted}; at most {cap} iterations per network)"
     with report.progress(description, total=total_iterations) as bar:
         for (name, chosen, data_targets), weights in zip(jobs, initial, strict=True):
             if len(chosen) == 0:
@@ -477,7 +531,7 @@ def _train_batched(
     settings = options.fit_settings(anchor, trainable)
     cap = options.iterations
     description = (
-        f"training ({options.method}, {count} labels; {len(trained)} networks batched, "
+        f"training ({options.method}, {_labels_text(features, options)}; {len(trained)} networks batched, "
         f"at most {cap} iterations)"
     )
     with report.progress(description, total=cap) as bar:
