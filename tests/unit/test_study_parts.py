@@ -18,13 +18,18 @@ from vadcli.study.store import Registry, dashboard_secret
 
 def test_study_toml_round_trip_with_comments(tmp_path: Path) -> None:
     settings = config.StudyConfig(
-        rounds=3, queries_per_round=5, consent='Say "yes"\nor leave. \u00e9\u0007', completion_code="AB-12"
+        rounds=3,
+        queries_per_round=5,
+        augment="mirror, shift",
+        consent='Say "yes"\nor leave. \u00e9\u0007',
+        completion_code="AB-12",
     )
     path = config.write(tmp_path / "s", settings)
     text = path.read_text()
     assert text.count("\n# ") >= len(config._COMMENTS)
     assert tomllib.loads(text)["consent"] == 'Say "yes"\nor leave. \u00e9\u0007'
     assert config.load(tmp_path / "s") == settings
+    assert settings.augment_names() == ("mirror", "shift")
     with pytest.raises(OutputError, match="exists already"):
         config.write(tmp_path / "s", settings)
 
@@ -40,6 +45,9 @@ def test_study_toml_round_trip_with_comments(tmp_path: Path) -> None:
         ("colour = 'red'", "unknown key 'colour'"),
         ("completion_url = 'javascript:alert(1)'", "completion_url must start with"),
         ("rounds = ", "not valid TOML"),
+        ("augment = 'mirror,spin'", "augment: 'spin' is not a symmetry of vacuumbot .it has: mirror, shift"),
+        ("augment = 'mirror, mirror'", "augment names a symmetry twice"),
+        ("augment = 3", "augment must be text"),
     ],
 )
 def test_bad_study_toml_is_one_line_naming_the_key(tmp_path: Path, text: str, fragment: str) -> None:

@@ -66,6 +66,8 @@ class StudyConfig:
     base_iterations: int = defaults.BASE_ITERATIONS
     style_iterations: int = defaults.STYLE_ITERATIONS
     train_iterations: int = 3000
+    augment: str = ""
+    """Symmetries of the robot's world to train with, comma-separated (``vad train --augment``)."""
     workers: int = 2
     """Background processes that train and plan (0: threads in the server process, for tests)."""
 
@@ -78,6 +80,10 @@ class StudyConfig:
         return PlanSettings(
             alpha=self.alpha, base_iterations=self.base_iterations, style_iterations=self.style_iterations
         )
+
+    def augment_names(self) -> tuple[str, ...]:
+        """``augment`` as ``TrainOptions.augment``: the names, in order."""
+        return tuple(name.strip() for name in self.augment.split(",") if name.strip())
 
     def completion_link(self) -> str:
         if self.completion_url:
@@ -100,7 +106,17 @@ def check(config: StudyConfig) -> None:
     """An InvalidOptionError naming the first field out of its range."""
     from vadcli.registry import check_robot_name
 
-    for name in ("title", "robot", "model", "consent", "instructions", "completion_code", "completion_url"):
+    names = (
+        "title",
+        "robot",
+        "model",
+        "consent",
+        "instructions",
+        "completion_code",
+        "completion_url",
+        "augment",
+    )
+    for name in names:
         value = getattr(config, name)
         if not isinstance(value, str):
             raise InvalidOptionError(f"{name} must be text, got {type(value).__name__}")
@@ -132,6 +148,19 @@ def check(config: StudyConfig) -> None:
         or not (math.isfinite(alpha) and alpha >= 0)
     ):
         raise InvalidOptionError(f"alpha must be a non-negative number, got {alpha!r}")
+    if config.augment:
+        from vadcli.registry import load_robot
+
+        offered = getattr(load_robot(config.robot), "feature_symmetries", {})
+        chosen = config.augment_names()
+        for name in chosen:
+            if name not in offered:
+                choices = ", ".join(sorted(offered)) or "none"
+                raise InvalidOptionError(
+                    f"augment: {name!r} is not a symmetry of {config.robot} (it has: {choices})"
+                )
+        if len(set(chosen)) != len(chosen):
+            raise InvalidOptionError(f"augment names a symmetry twice: {config.augment!r}")
     url = config.completion_url
     if url and not url.startswith(("https://", "http://")):
         raise InvalidOptionError(f"completion_url must start with https:// or http://, got {url!r}")
@@ -167,6 +196,9 @@ _COMMENTS: dict[str, str] = {
     "base_iterations": "Iteration cap of the base solve (`--base-iterations`).",
     "style_iterations": "Iteration cap of the style solve (`--style-iterations`).",
     "train_iterations": "Iteration cap of training (`vad train --iterations`).",
+    "augment": "Symmetries of the robot's world to train with, comma-separated (`vad train --augment`):\n"
+    '"mirror,shift" for VacuumBot, "mirror" for Cassie. They assume a person reads a motion and its mirror\n'
+    'image (or the same motion elsewhere in the room) alike; "" trains on the labels alone.',
     "workers": "Background processes that train and plan while participants work.",
 }
 
