@@ -9,6 +9,7 @@ dynamics are batched torch functions. Collocation robots (Cassie) expose CasADi 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Literal, Protocol, runtime_checkable
 
@@ -139,6 +140,10 @@ class HasUnits(Protocol):
     control_units: tuple[str, ...]
 
 
+FeatureTransform = Callable[[FloatArray], list[FloatArray]]
+"""A symmetry in feature space: a motion's features (T, F) -> the features of its transformed copies."""
+
+
 @runtime_checkable
 class Symmetric(Protocol):
     """A robot whose world has symmetries under which a person is assumed to read a motion the same way.
@@ -149,7 +154,7 @@ class Symmetric(Protocol):
     ``augment`` adds each labelled trajectory's transforms with its label (``vadcli.commands.train``).
     A robot without symmetries simply does not have the attribute."""
 
-    feature_symmetries: dict[str, Any]
+    feature_symmetries: dict[str, FeatureTransform]
 
 
 @runtime_checkable

@@ -69,7 +69,7 @@ from typing import Any, Literal
 import casadi as ca
 import numpy as np
 
-from robots.base import RobotSpec
+from robots.base import FeatureTransform, RobotSpec
 from vadcli.errors import InvalidInputError
 from vadcli.types import VAD, FloatArray, Task, Trajectory
 
@@ -334,7 +334,7 @@ class Cassie:
     velocity_rows = VELOCITY_ROWS
 
     @property
-    def feature_symmetries(self) -> dict[str, Any]:
+    def feature_symmetries(self) -> dict[str, FeatureTransform]:
         """``mirror``: the motion reflected in the x-z plane (y, roll and yaw negated). Start, workspace
         and task sampler are symmetric under it, so it is a feasible motion of the mirrored task; the
         simulated human's V, A and D (pitch, |speeds|, height) are unchanged by it."""

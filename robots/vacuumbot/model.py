@@ -22,11 +22,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from robots.base import RobotSpec
+from robots.base import FeatureTransform, RobotSpec
 from vadcli.errors import InvalidInputError
 from vadcli.types import VAD, FloatArray, Task, Trajectory
 
@@ -92,12 +92,12 @@ class VacuumBot:
     velocity_rows = (3, 4, 5)
 
     @property
-    def feature_symmetries(self) -> dict[str, Any]:
+    def feature_symmetries(self) -> dict[str, FeatureTransform]:
         """Transforms of a motion's features that show the same motion elsewhere, each a function
         (T, 8) -> list of (T, 8). ``mirror``: seen from the other side (x -> 1280 - x, theta -> pi -
         theta, the dust mirrored too); the world, its bounds and the task distribution are mirror
         symmetric, so it is a feasible motion of the mirrored task. ``shift``: the same motion moved
-        sideways as far left and as far right as the room and the dust's range allow (two copies).
+        sideways, left and right, by ``SHIFT_REACH`` of the room and the dust's range (two copies).
         The simulated human's V, A and D (height, |speed|, |theta - pi/2|) are unchanged by both."""
         return {"mirror": mirror_features, "shift": shifted_features}
 

@@ -95,3 +95,26 @@ def test_strings_from_the_file_never_reach_the_terminal_raw_nor_as_markup(tmp_pa
     assert "\x07" not in text and "\x1b]" not in text and "\x1b[2J" not in text and "\x1b[31m" not in text
     assert "\\x1b]0;pwned\\x07" in text and "[/bold][red]x" in text and "[bold]x\\x07" in text
     assert summary(load_session(tmp_path / "h.h5"))["session_id"] == HOSTILE_ID  # JSON keeps the value
+
+
+def test_a_model_trained_with_symmetries_says_so_and_a_hostile_record_is_shown_safely(tmp_path: Path) -> None:
+    from vadcli.commands import train
+
+    trained = train.run([small_session(3)], train.TrainOptions(iterations=100, augment=("mirror", "shift")))
+    write_session(trained, tmp_path / "m.h5")
+    assert "trained on 3 labels and their mirror, shift copies" in shown(tmp_path / "m.h5")
+    assert summary(load_session(tmp_path / "m.h5"))["model"]["augment"] == ["mirror", "shift"]
+    assert trained.model is not None
+    from dataclasses import replace
+
+    for odd in (["\x1b[2Jwipe"], "mirror", [3]):
+        model = replace(trained.model, training={**trained.model.training, "augment": odd})
+        write_session(trained.with_model(model), tmp_path / "odd.h5")
+        text = shown(tmp_path / "odd.h5")
+        assert "\x1b[2J" not in text
+        if isinstance(odd, list) and isinstance(odd[0], str):
+            assert "their \\x1b[2Jwipe copies" in text
+        else:
+            assert (
+                "copies" not in text and "augment" not in summary(load_session(tmp_path / "odd.h5"))["model"]
+            )

@@ -87,6 +87,9 @@ def summary(loaded: LoadedSession) -> dict[str, Any]:
             "sha256": m.sha256,
             "labels": m.training.get("labels"),
         }
+        augment = m.training.get("augment")
+        if isinstance(augment, list) and augment and all(isinstance(a, str) for a in augment):
+            out["model"]["augment"] = augment
     return out
 
 
@@ -132,9 +135,9 @@ def render(info: dict[str, Any], session: Session) -> Any:
     if info["model"]:
         m = info["model"]
         networks = ", ".join(str(n) for n in m["networks"])
-        row(
-            "model", f"{m['method']} [{networks}] trained on {m['labels']} labels, {_short(m['sha256'])}", 400
-        )
+        copies = f" and their {', '.join(m['augment'])} copies" if m.get("augment") else ""
+        trained = f"trained on {m['labels']} labels{copies}"
+        row("model", f"{m['method']} [{networks}] {trained}, {_short(m['sha256'])}", 400)
     if info["evaluation"]:
         row("evaluation", info["evaluation"], 400)
     environment = info.get("environment")
