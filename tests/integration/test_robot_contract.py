@@ -144,9 +144,12 @@ def test_features_and_states_have_the_widths_the_spec_names(planned: Planned) ->
 def test_the_feature_symmetries_keep_the_features_shape(planned: Planned) -> None:
     """A robot with ``feature_symmetries`` (optional) maps features to the same number of copies for
     every motion, each finite, as wide as the features, and leaves its input alone."""
+    from robots.base import Symmetric
+
     symmetries = getattr(planned.robot, "feature_symmetries", None)
+    assert isinstance(planned.robot, Symmetric) == (symmetries is not None)
     if symmetries is None:
-        pytest.skip(f"{planned.robot.spec.name} declares no symmetries")
+        return  # the attribute is optional: such a robot trains without --augment
     motions = [planned.trajectory, _unoptimised(planned.entry, planned.robot, planned.task)]
     for name, transform in symmetries.items():
         counts = set()

@@ -203,3 +203,19 @@ def test_the_pull_towards_the_prior_is_a_setting_of_the_run() -> None:
     assert RunSettings.from_dict(replace(settings, prior_weight=5.0).as_dict()).prior_weight == 5.0
     assert pulled.phases[0].evaluation.model.sha256 == default.phases[0].evaluation.model.sha256  # one prior
     assert pulled.phases[-1].evaluation.model.sha256 != default.phases[-1].evaluation.model.sha256
+
+
+def test_a_run_trained_with_symmetries_records_them_and_trains_on_the_copies() -> None:
+    settings = replace(TINY, augment=("mirror", "shift"))
+    assert RunSettings.from_dict(settings.as_dict()).augment == ("mirror", "shift")
+    old = {k: v for k, v in TINY.as_dict().items() if k != "augment"}
+    assert RunSettings.from_dict(old).augment == ()  # files written before the option read as none
+    assert settings_difference(TINY.as_dict(), settings) == ["augment: file (), now ('mirror', 'shift')"]
+    plain = run_one(RunSpec("ours", 2, 0, TINY))
+    grown = run_one(RunSpec("ours", 2, 0, settings))
+    # the same untrained round 0 and queries, then a model fitted to six copies of each of the 4 labels
+    assert grown.metrics["quality"][0] == plain.metrics["quality"][0]
+    assert grown.training[0].sha256 != plain.training[0].sha256
+    assert tuple(grown.settings["augment"]) == ("mirror", "shift")
+    with pytest.raises(InvalidOptionError, match="'spin' is not a symmetry of this robot"):
+        replace(TINY, augment=("spin",))

@@ -165,6 +165,11 @@ class RunSettings:
             raise InvalidOptionError(
                 f"--strategy must be one of {', '.join(STRATEGIES)}, got {self.strategy!r}"
             )
+        if self.augment:
+            from vadcli.commands.train import symmetries
+            from vadcli.registry import load_robot
+
+            symmetries(load_robot(self.robot), self.augment)
         object.__setattr__(self, "teacher", parse_teacher(self.teacher).name)
         object.__setattr__(self, "population", tuple(parse_teacher(t).name for t in self.population))
 

@@ -51,6 +51,7 @@ from vadcli.seeding import child_seed, stream
 from vadcli.session.model import ModelRecord, Session, merge_sessions
 
 if TYPE_CHECKING:
+    from robots.base import FeatureTransform
     from vadcli.model.batched import FitSettings
     from vadcli.model.style_net import StyleNet
 
@@ -282,21 +283,30 @@ def _labels_text(features: Sequence[np.ndarray], options: TrainOptions) -> str:
     return f"{len(features)} motions: the labelled ones and their {', '.join(options.augment)} copies"
 
 
+def symmetries(robot: object, names: Sequence[str], option: str = "--augment") -> dict[str, FeatureTransform]:
+    """The robot's feature symmetries (``robots.base.Symmetric``), after checking that it has every one of
+    ``names``, each once (an InvalidOptionError naming ``option`` otherwise)."""
+    from robots.base import Symmetric
+
+    available = robot.feature_symmetries if isinstance(robot, Symmetric) else {}
+    for name in names:
+        if name not in available:
+            offered = ", ".join(sorted(available)) or "none"
+            raise InvalidOptionError(
+                f"{option}: {name!r} is not a symmetry of this robot (it has: {offered})"
+            )
+    if len(set(names)) != len(names):
+        raise InvalidOptionError(f"{option} names a symmetry twice: {', '.join(names)}")
+    return available
+
+
 def augmented(
     robot: object, features: list[np.ndarray], jobs: list[Job], names: Sequence[str], count: int
 ) -> tuple[list[np.ndarray], list[Job]]:
     """The training set grown by the robot's symmetries ``names``, applied in turn to every copy made so
     far (so ``mirror`` then ``shift`` also shifts the mirrored motions). Copy j of trajectory i is at
     index j * count + i; every job's chosen trajectories and targets are repeated for each copy."""
-    from robots.base import Symmetric
-
-    available = robot.feature_symmetries if isinstance(robot, Symmetric) else {}
-    unknown = [name for name in names if name not in available]
-    if unknown:
-        offered = ", ".join(sorted(available)) or "none"
-        raise InvalidOptionError(
-            f"--augment: {unknown[0]!r} is not a symmetry of this robot (it has: {offered})"
-        )
+    available = symmetries(robot, names)
     copies = [list(features[:count])]
     for name in names:
         transform = available[name]
