@@ -45,7 +45,7 @@ def test_study_toml_round_trip_with_comments(tmp_path: Path) -> None:
         ("colour = 'red'", "unknown key 'colour'"),
         ("completion_url = 'javascript:alert(1)'", "completion_url must start with"),
         ("rounds = ", "not valid TOML"),
-        ("augment = 'mirror,spin'", "augment: 'spin' is not a symmetry of vacuumbot .it has: mirror, shift"),
+        ("augment = 'mirror,spin'", "augment: 'spin' is not a symmetry of this robot .it has: mirror, shift"),
         ("augment = 'mirror, mirror'", "augment names a symmetry twice"),
         ("augment = 3", "augment must be text"),
     ],

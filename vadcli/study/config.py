@@ -149,18 +149,10 @@ def check(config: StudyConfig) -> None:
     ):
         raise InvalidOptionError(f"alpha must be a non-negative number, got {alpha!r}")
     if config.augment:
+        from vadcli.commands.train import symmetries
         from vadcli.registry import load_robot
 
-        offered = getattr(load_robot(config.robot), "feature_symmetries", {})
-        chosen = config.augment_names()
-        for name in chosen:
-            if name not in offered:
-                choices = ", ".join(sorted(offered)) or "none"
-                raise InvalidOptionError(
-                    f"augment: {name!r} is not a symmetry of {config.robot} (it has: {choices})"
-                )
-        if len(set(chosen)) != len(chosen):
-            raise InvalidOptionError(f"augment names a symmetry twice: {config.augment!r}")
+        symmetries(load_robot(config.robot), config.augment_names(), option="augment")
     url = config.completion_url
     if url and not url.startswith(("https://", "http://")):
         raise InvalidOptionError(f"completion_url must start with https:// or http://, got {url!r}")
