@@ -392,3 +392,21 @@ def test_no_png_is_drawn_ahead_for_a_robot_the_page_draws(tmp_path: Path) -> Non
     finally:
         study.close()
     assert not page_draws("vadcli.render.cassie") and page_scene("vadcli.render.cassie", None) is None  # type: ignore[arg-type]
+
+
+def test_a_study_with_symmetries_trains_each_participants_model_with_them(tmp_path: Path) -> None:
+    from starlette.testclient import TestClient
+
+    study = make_study(tmp_path / "study", augment="mirror,shift")
+    try:
+        with TestClient(create_app(study), follow_redirects=False) as test_client:
+            test_client.study = study  # type: ignore[attr-defined]
+            done = finish(test_client, Participant(test_client))
+    finally:
+        study.close()
+    home = tmp_path / "study" / "participants" / done["id"]
+    for round_index, labels in ((1, 3), (2, 6)):  # the attention check in both rounds
+        model = read_session(home / f"model-{round_index}.h5").model
+        assert model is not None
+        assert model.training["augment"] == ["mirror", "shift"]
+        assert model.training["labels"] == labels and model.training["examples"] == 6 * labels
