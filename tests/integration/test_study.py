@@ -404,8 +404,14 @@ def test_a_study_with_symmetries_trains_each_participants_model_with_them(tmp_pa
             done = finish(test_client, Participant(test_client))
     finally:
         study.close()
+    from vadcli.session.model import merge_sessions
+
     home = tmp_path / "study" / "participants" / done["id"]
-    for round_index, labels in ((1, 3), (2, 6)):  # the attention check in both rounds
+    # Round 1: two queries and the attention check. The final model: every label, where the attention
+    # check's two answers count once if they came in the same second with the same values.
+    every = len(merge_sessions([read_session(home / "session.h5")]).labelled())
+    assert every in (5, 6)
+    for round_index, labels in ((1, 3), (2, every)):
         model = read_session(home / f"model-{round_index}.h5").model
         assert model is not None
         assert model.training["augment"] == ["mirror", "shift"]
