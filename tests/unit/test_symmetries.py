@@ -53,7 +53,7 @@ def test_vacuumbot_mirror_is_the_motion_seen_from_the_other_side() -> None:
     assert robot.success_error(mirrored) == pytest.approx(robot.success_error(motion), abs=1e-9)
 
 
-def test_vacuumbot_shift_moves_the_motion_as_far_as_the_room_allows() -> None:
+def test_vacuumbot_shift_moves_the_motion_sideways_within_the_room() -> None:
     robot = VacuumBot()
     controls, motion = _random_motion(robot, 500.0, 800.0, seed=2)
     features = robot.features(motion)
