@@ -1,11 +1,12 @@
 """Training speed, the compiled trainer (``vadcli/model/_train.c``) against the torch reference.
 
 Cases, on 80 labels (4 rounds x 20 ``eval`` queries with simulated labels, as the experiment makes
-them): ``ours`` (one network), SEP-ALL (6 cost networks on all 80 labels, batched) and an ensemble
-K = 5 (batched, bootstrap). For each: CPU and wall seconds of a whole ``train.run`` (medians of
-``repeats``, the back ends alternating run by run so that both see the same load), member-iterations
-run, CPU milliseconds per member-iteration, and how far the two back ends' results are apart (final
-loss, predictions on 40 held-out trajectories). torch runs on one thread.
+them): ``ours`` (one network), SEP-ALL (6 cost networks on all 80 labels, batched), an ensemble
+K = 5 (batched, bootstrap) and ``ours`` trained with VacuumBot's symmetries (six copies of each
+motion). For each: CPU and wall seconds of a whole ``train.run`` (medians of ``repeats``, the back
+ends alternating run by run so that both see the same load), member-iterations run, CPU milliseconds
+per member-iteration, and how far the two back ends' results are apart (final loss, predictions on
+40 held-out trajectories). torch runs on one thread.
 
     python -m benchmarks.bench_training [--repeats 3]
 """
@@ -23,10 +24,11 @@ from rich.table import Table
 
 from benchmarks.run import load_average
 
-CASES = (
-    ("ours, 80 labels", "ours", 1),
-    ("SEP-ALL, 6 networks x 80 cost labels", "sep-all", 1),
-    ("ours, ensemble K = 5 (bootstrap)", "ours", 5),
+CASES: tuple[tuple[str, str, int, tuple[str, ...]], ...] = (
+    ("ours, 80 labels", "ours", 1, ()),
+    ("SEP-ALL, 6 networks x 80 cost labels", "sep-all", 1, ()),
+    ("ours, ensemble K = 5 (bootstrap)", "ours", 5, ()),
+    ("ours, 80 labels, --augment mirror --augment shift (480 motions)", "ours", 1, ("mirror", "shift")),
 )
 
 
@@ -85,13 +87,15 @@ def run(repeats: int = 3, console: Console | None = None) -> None:
         "held-out prediction, max abs diff",
     ):
         table.add_column(column, justify="right")
-    for name, method, ensemble in CASES:
+    for name, method, ensemble, augment in CASES:
         cpu: dict[str, list[float]] = {"torch": [], "compiled": []}
         wall: dict[str, list[float]] = {"torch": [], "compiled": []}
         models: dict[str, Any] = {}
         for _ in range(repeats):
             for backend in ("torch", "compiled"):
-                options = train.TrainOptions(method=method, ensemble=ensemble, backend=backend)
+                options = train.TrainOptions(
+                    method=method, ensemble=ensemble, backend=backend, augment=augment
+                )
                 start, start_cpu = time.perf_counter(), time.process_time()
                 models[backend] = train.run(sessions, options).model
                 wall[backend].append(time.perf_counter() - start)
