@@ -359,8 +359,9 @@ def train(
     augment: Annotated[
         list[str] | None,
         typer.Option(
-            help="A symmetry of the robot's world (mirror): train on each labelled motion's transform "
-            "too, with its label (repeatable; assumes people read the transformed motion alike)."
+            help="A symmetry of the robot's world: mirror or shift (VacuumBot), mirror (Cassie). Also "
+            "train on each labelled motion's transformed copies, with its label (repeatable; assumes "
+            "people read them alike)."
         ),
     ] = None,
     sequential: Annotated[
