@@ -111,11 +111,3 @@ class WarningsReporter(NullReporter):
 
     def warn(self, message: str) -> None:
         self.messages.append(message)
-
-
-def worker_environment(job: dict[str, object]) -> dict[str, object]:
-    """A job for the executors' tests: the settings a pool worker runs with."""
-    import os
-
-    names = ("VAD_PROCESSES", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS")
-    return {"job": job["job"], **{name: os.environ.get(name) for name in names}}

@@ -7,8 +7,7 @@ the same job gives the same floating-point numbers wherever it runs.
 
 * ``serial``: one job after the other in this process (``--workers 1``).
 * ``process``: ``concurrent.futures.ProcessPoolExecutor`` with the ``spawn`` start method (no forked
-  copies of a half-initialised torch), one thread per worker and one solver process (``VAD_PROCESSES``
-  is 1 unless set); default: all local cores.
+  copies of a half-initialised torch), one thread per worker; default: all local cores.
 * ``ray``: the same jobs as Ray tasks (``pip install vad[ray]``); ``address`` joins a running cluster
   (e.g. ``ray://head:10001`` or ``auto``), no address starts a local instance. Workers must have vad
   installed (the same version, so the numbers agree).
@@ -45,9 +44,6 @@ def single_thread_torch() -> Iterator[None]:
 def _initialise_worker() -> None:
     for name in _THREAD_VARIABLES:
         os.environ[name] = "1"
-    # The pool already runs one job per core: a worker's Cassie batches plan in the worker (keeping its
-    # NLP builds for the next round) instead of forking solver processes of their own.
-    os.environ.setdefault("VAD_PROCESSES", "1")
     import torch
 
     torch.set_num_threads(1)

@@ -6,7 +6,6 @@ The results file's format itself (typed records, bad files, version 1) is tested
 from __future__ import annotations
 
 import csv
-import os
 from pathlib import Path
 from typing import Any
 
@@ -218,24 +217,6 @@ def test_config_checks_and_executor_choice() -> None:
     specs = ExperimentConfig().runs()
     assert len(specs) == 54 and len({s.key for s in specs}) == 54
     assert [s.seed for s in specs[:9]] == [0] * 9  # seed by seed: an interrupted sweep holds whole seeds
-
-
-def test_pool_workers_plan_in_one_process_unless_told_otherwise(monkeypatch: pytest.MonkeyPatch) -> None:
-    """A pool worker is one of the cores the pool shares out: its Cassie batches do not fork solver
-    processes of their own (``VAD_PROCESSES`` 1), unless the caller set ``VAD_PROCESSES``."""
-    from tests.helpers import worker_environment
-
-    monkeypatch.delenv("VAD_PROCESSES", raising=False)
-    seen = dict(ProcessExecutor(2).map_unordered(worker_environment, [{"job": 0}, {"job": 1}]))
-    assert [seen[i]["VAD_PROCESSES"] for i in (0, 1)] == ["1", "1"]
-    assert [seen[i]["OMP_NUM_THREADS"] for i in (0, 1)] == ["1", "1"]
-    from vadcli.executors import _initialise_worker
-
-    for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
-        monkeypatch.setenv(name, os.environ.get(name, ""))  # restored after the test
-    monkeypatch.setenv("VAD_PROCESSES", "3")
-    _initialise_worker()  # what a worker runs first, with the caller's environment
-    assert os.environ["VAD_PROCESSES"] == "3"
 
 
 @pytest.mark.slow
