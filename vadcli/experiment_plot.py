@@ -137,6 +137,7 @@ COMPARED_SETTINGS = (
     "strategy",
     "ensemble",
     "plan_with",
+    "augment",
     "population",
     "adapt",
     "rounds",
@@ -165,6 +166,8 @@ def setting_label(name: str, value: Any) -> str:
         from vadcli.teachers import parse_teacher
 
         return f"teacher {parse_teacher(str(value)).short_name}"
+    if name == "augment":
+        return f"trained with {', '.join(value)}" if value else "no symmetries"
     if name == "rounds":
         return f"{value} rounds"
     if name == "train_l1":
@@ -175,7 +178,14 @@ def setting_label(name: str, value: Any) -> str:
 
 
 DEFAULT_SETTINGS = {"teacher": "paper", "strategy": "eval", "ensemble": 1, "population": []}
-FILE_DEFAULTS = {"first_round": "model", "first_batch": 0, "pool": 1, "train_l1": 2e-4, "plan_with": "first"}
+FILE_DEFAULTS = {
+    "first_round": "model",
+    "first_batch": 0,
+    "pool": 1,
+    "train_l1": 2e-4,
+    "plan_with": "first",
+    "augment": [],
+}
 """Settings that results files written before they existed do not hold, with the value they had."""
 
 
@@ -217,7 +227,7 @@ def line_labels(settings: Sequence[Mapping[str, Any]], names: Sequence[str]) -> 
             personal = bool(entry.get("population"))
             if key == "adapt" and not personal:
                 continue  # how a prior adapts says nothing about a run without one
-            if key in ("strategy", "ensemble", "plan_with") and value == defaults[key]:
+            if key in ("strategy", "ensemble", "plan_with", "augment") and value == defaults[key]:
                 continue
             parts.append(setting_label(key, value))
         if not parts:  # the defaults themselves, where only they tell this line from the others

@@ -161,3 +161,23 @@ def test_vad_train_refuses_an_unknown_symmetry(tmp_path) -> None:
     result = vad("train", str(path), "--augment", "spin", "-o", str(tmp_path / "model.h5"))
     one_line_error(result, "'spin' is not a symmetry of this robot", "mirror, shift")
     assert not (tmp_path / "model.h5").exists()
+
+
+def test_comparison_lines_name_the_symmetries_a_sweep_trained_with() -> None:
+    from vadcli.experiment_plot import line_labels
+
+    older = {"teacher": "paper", "ensemble": 5}  # written before augment existed
+    plain = {**older, "augment": []}
+    mirrored = {**older, "augment": ["mirror"]}
+    both = {**older, "augment": ["mirror", "shift"]}
+    assert line_labels([older, plain], ["a", "b"]) == ["a", "b"]
+    assert line_labels([plain, mirrored, both], ["a", "b", "c"]) == [
+        "no symmetries",
+        "trained with mirror",
+        "trained with mirror, shift",
+    ]
+    single = {"teacher": "paper", "ensemble": 1, "augment": ["mirror"]}
+    assert line_labels([plain, single], ["a", "b"]) == [
+        "K = 5",
+        "trained with mirror",
+    ]  # K = 1 is the default
