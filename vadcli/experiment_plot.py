@@ -189,6 +189,25 @@ FILE_DEFAULTS = {
 """Settings that results files written before they existed do not hold, with the value they had."""
 
 
+def robot_title(name: str) -> str:
+    """A robot's name as a figure title says it (a name that is not a known robot, escaped)."""
+    known = {"vacuumbot": "VacuumBot", "cassie": "Cassie"}
+    return known.get(name, repr(name))
+
+
+def shared_title(settings: Sequence[Mapping[str, Any]]) -> str:
+    """What every compared file shares, as a title: the robot (unless VacuumBot, the paper's experiment)
+    and the teacher; empty where they differ."""
+    parts = []
+    robots = {str(entry.get("robot", "vacuumbot")) for entry in settings}
+    if len(robots) == 1 and (robot := robots.pop()) != "vacuumbot":
+        parts.append(robot_title(robot))
+    teachers = {str(entry.get("teacher", "paper")) for entry in settings}
+    if len(teachers) == 1:
+        parts.append(setting_label("teacher", teachers.pop()))
+    return ", ".join(parts)
+
+
 def describe_settings(settings: Mapping[str, Any]) -> str:
     """The settings of a results file that differ from the paper's protocol, as a title (empty if none)."""
     parts = []
@@ -305,8 +324,8 @@ def draw_comparison(
             handles, names, loc="outside lower center", ncols=min(columns, len(handles)), frameon=False
         )
     seeds = "/".join(str(s) for s in sorted(seeds_seen))
-    teachers = {str(c.settings.get("teacher", "paper")) for _, c in files}
-    shared = f"{setting_label('teacher', teachers.pop())}\n" if len(teachers) == 1 else ""
+    shared = shared_title([dict(c.settings) for _, c in files])
+    shared = f"{shared}\n" if shared else ""
     figure.suptitle(title or f"{shared}mean ± standard error over {seeds} seeds", fontsize=10)
     _save(figure, path, dpi)
     lines = []
