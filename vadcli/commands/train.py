@@ -106,8 +106,7 @@ class TrainOptions:
             raise InvalidOptionError(f"--adapt must be one of {', '.join(ADAPT_MODES)}, got {self.adapt!r}")
         if not (self.prior_weight >= 0 and math.isfinite(self.prior_weight)):
             raise InvalidOptionError(f"--prior-weight must be non-negative, got {self.prior_weight}")
-        if len(set(self.augment)) != len(self.augment):
-            raise InvalidOptionError(f"--augment names a symmetry twice: {', '.join(self.augment)}")
+        check_distinct(self.augment)
         if self.backend not in native_train.BACKENDS:
             choices = ", ".join(native_train.BACKENDS)
             raise InvalidOptionError(f"the training back end must be one of {choices}, got {self.backend!r}")
@@ -295,9 +294,14 @@ def symmetries(robot: object, names: Sequence[str], option: str = "--augment") -
             raise InvalidOptionError(
                 f"{option}: {name!r} is not a symmetry of this robot (it has: {offered})"
             )
+    check_distinct(names, option)
+    return available
+
+
+def check_distinct(names: Sequence[str], option: str = "--augment") -> None:
+    """An InvalidOptionError naming ``option`` where ``names`` holds a symmetry twice."""
     if len(set(names)) != len(names):
         raise InvalidOptionError(f"{option} names a symmetry twice: {', '.join(names)}")
-    return available
 
 
 def augmented(
