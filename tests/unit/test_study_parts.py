@@ -30,6 +30,12 @@ def test_study_toml_round_trip_with_comments(tmp_path: Path) -> None:
     assert tomllib.loads(text)["consent"] == 'Say "yes"\nor leave. \u00e9\u0007'
     assert config.load(tmp_path / "s") == settings
     assert settings.augment_names() == ("mirror", "shift")
+    options = settings.train_options(7)
+    assert (options.seed, options.iterations, options.augment) == (
+        7,
+        settings.train_iterations,
+        ("mirror", "shift"),
+    )
     with pytest.raises(OutputError, match="exists already"):
         config.write(tmp_path / "s", settings)
 

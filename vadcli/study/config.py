@@ -85,6 +85,12 @@ class StudyConfig:
         """``augment`` as ``TrainOptions.augment``: the names, in order."""
         return tuple(name.strip() for name in self.augment.split(",") if name.strip())
 
+    def train_options(self, seed: int) -> Any:
+        """The ``TrainOptions`` of every training of a participant's model."""
+        from vadcli.commands.train import TrainOptions
+
+        return TrainOptions(seed=seed, iterations=self.train_iterations, augment=self.augment_names())
+
     def completion_link(self) -> str:
         if self.completion_url:
             return self.completion_url

@@ -155,10 +155,7 @@ def prepare_round(study: str, participant: str, seed: int, round_index: int) -> 
     else:
         labelled = read_session(home / SESSION_FILE)
         labels = [labelled]
-        trained = train.run(
-            labels,
-            train.TrainOptions(seed=seed, iterations=config.train_iterations, augment=config.augment_names()),
-        )
+        trained = train.run(labels, config.train_options(seed))
         write_session(trained, home / MODEL_FILE.format(round_index))
         model = trained.model
     trained_s = time.perf_counter() - start
@@ -197,10 +194,7 @@ def prepare_evaluation(study: str, participant: str, seed: int) -> dict[str, Any
     if (home / EVALUATION_FILE).exists():
         return {"total_s": 0.0, "skipped": True}  # done before (a job queued twice)
     labelled = read_session(home / SESSION_FILE)
-    trained = train.run(
-        [labelled],
-        train.TrainOptions(seed=seed, iterations=config.train_iterations, augment=config.augment_names()),
-    )
+    trained = train.run([labelled], config.train_options(seed))
     write_session(trained, home / MODEL_FILE.format(config.rounds))
     trained_s = time.perf_counter() - start
     model = trained.model
