@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from vadcli.atomic import replacing
+from vadcli.console import printable
 from vadcli.errors import PreconditionError
 
 if TYPE_CHECKING:
@@ -166,6 +167,8 @@ def setting_label(name: str, value: Any) -> str:
         from vadcli.teachers import parse_teacher
 
         return f"teacher {parse_teacher(str(value)).short_name}"
+    if name == "robot":  # a registry name, from a results file: escaped like any stranger's text
+        return f"robot {printable(value, 40)}"
     if name == "augment":
         return f"trained with {', '.join(value)}" if value else "no symmetries"
     if name == "rounds":
@@ -189,19 +192,13 @@ FILE_DEFAULTS = {
 """Settings that results files written before they existed do not hold, with the value they had."""
 
 
-def robot_title(name: str) -> str:
-    """A robot's name as a figure title says it (a name that is not a known robot, escaped)."""
-    known = {"vacuumbot": "VacuumBot", "cassie": "Cassie"}
-    return known.get(name, repr(name))
-
-
 def shared_title(settings: Sequence[Mapping[str, Any]]) -> str:
     """What every compared file shares, as a title: the robot (unless VacuumBot, the paper's experiment)
     and the teacher; empty where they differ."""
     parts = []
     robots = {str(entry.get("robot", "vacuumbot")) for entry in settings}
     if len(robots) == 1 and (robot := robots.pop()) != "vacuumbot":
-        parts.append(robot_title(robot))
+        parts.append(setting_label("robot", robot))
     teachers = {str(entry.get("teacher", "paper")) for entry in settings}
     if len(teachers) == 1:
         parts.append(setting_label("teacher", teachers.pop()))

@@ -187,8 +187,10 @@ def test_a_comparisons_title_names_a_robot_other_than_vacuumbot() -> None:
     from vadcli.experiment_plot import shared_title
 
     cassie = {"robot": "cassie", "teacher": "paper"}
-    assert shared_title([cassie, {**cassie, "augment": ["mirror"]}]) == "Cassie, teacher paper"
+    assert shared_title([cassie, {**cassie, "augment": ["mirror"]}]) == "robot cassie, teacher paper"
     assert shared_title([{"teacher": "paper"}, {"robot": "vacuumbot", "teacher": "paper"}]) == "teacher paper"
     assert shared_title([cassie, {"robot": "vacuumbot", "teacher": "paper"}]) == "teacher paper"
-    assert shared_title([cassie, {**cassie, "teacher": "noisy"}]) == "Cassie"
-    assert shared_title([{"robot": "x\x1b[2J"}]) == "'x\\x1b[2J', teacher paper"  # a stranger's name, escaped
+    assert shared_title([cassie, {**cassie, "teacher": "noisy"}]) == "robot cassie"
+    assert (
+        shared_title([{"robot": "x\x1b[2J"}]) == "robot x\\x1b[2J, teacher paper"
+    )  # a stranger's name, escaped
